@@ -1,0 +1,279 @@
+"""Reader for the TUM RGB-D benchmark layout.
+
+A sequence folder holds ``rgb.txt`` (``timestamp filename`` per line), optionally ``depth.txt``
+(same form, 16-bit PNGs in ``1/depth_scale`` metres, 0 = no depth) and ``groundtruth.txt``
+(``timestamp tx ty tz qx qy qz qw``, camera-to-world). Lines starting with ``#`` are comments.
+Timestamps are seconds (floats).
+
+Depth frames are associated with colour frames like the benchmark's ``associate.py``: greedily,
+closest pairs first, each frame used at most once, only pairs less than 0.02 s apart. A colour
+frame without a partner has ``depth = None``.
+
+Calibration, first found wins: an explicit calibration file (``calib``), a preset name
+(``camera``, e.g. ``tum1``), ``camera.txt`` in the sequence folder.
+
+The constructor validates the lists, the first image and the calibration eagerly; frames are read
+lazily by ``__getitem__`` (grey via ``cv2.IMREAD_GRAYSCALE``, then undistorted; see
+:mod:`host.datasets.frame`).
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from host.camera import (
+    TUM_PRESETS,
+    Camera,
+    Undistorter,
+    check_pyramid_size,
+    load_calibration,
+    preset,
+)
+from host.datasets.frame import Frame, make_frame
+from host.errors import CalibrationError, InputError
+
+#: Maximum colour/depth time difference for association (seconds), as TUM's associate.py.
+DEPTH_MAX_DT = 0.02
+
+
+def _read_list(path: Path, fields: int, what: str) -> tuple[np.ndarray, list[list[str]], list[int]]:
+    """Parse a TUM list file: returns (timestamps, remaining fields, line numbers) per entry.
+
+    Each non-comment line must hold a float timestamp and exactly ``fields`` more fields.
+    """
+    stamps: list[float] = []
+    rows: list[list[str]] = []
+    numbers: list[int] = []
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{path} cannot be read: {e}") from e
+    for number, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        toks = line.split()
+        if len(toks) != 1 + fields:
+            raise InputError(f"{path} line {number}: expected '{what}', got {line!r}")
+        try:
+            t = float(toks[0])
+        except ValueError:
+            raise InputError(
+                f"{path} line {number}: timestamp {toks[0]!r} is not a number (expected '{what}')"
+            ) from None
+        if not np.isfinite(t):
+            raise InputError(f"{path} line {number}: timestamp {toks[0]!r} is not finite")
+        stamps.append(t)
+        rows.append(toks[1:])
+        numbers.append(number)
+    return np.array(stamps, dtype=np.float64), rows, numbers
+
+
+def _check_increasing(path: Path, stamps: np.ndarray, numbers: list[int]) -> None:
+    bad = np.flatnonzero(np.diff(stamps) <= 0)
+    if bad.size:
+        i = int(bad[0])
+        raise InputError(
+            f"{path} line {numbers[i + 1]}: timestamps must increase, but {stamps[i + 1]!r} "
+            f"follows {stamps[i]!r} (line {numbers[i]})"
+        )
+
+
+def associate(a: np.ndarray, b: np.ndarray, max_dt: float = DEPTH_MAX_DT) -> np.ndarray:
+    """Greedy closest-first one-to-one association (TUM ``associate.py``).
+
+    Returns ``match`` with ``match[i]`` the index into ``b`` paired with ``a[i]``, or -1. Only pairs
+    with ``|a - b| < max_dt`` are considered.
+    """
+    order = np.argsort(b, kind="stable")
+    bs = b[order]
+    cands: list[tuple[float, int, int]] = []
+    for i, t in enumerate(a):
+        lo = np.searchsorted(bs, t - max_dt, side="left")
+        hi = np.searchsorted(bs, t + max_dt, side="right")
+        for k in range(lo, hi):
+            d = abs(t - bs[k])
+            if d < max_dt:
+                cands.append((d, i, int(order[k])))
+    cands.sort()
+    match = np.full(len(a), -1, dtype=np.int64)
+    used_b = np.zeros(len(b), dtype=bool)
+    for _, i, j in cands:
+        if match[i] < 0 and not used_b[j]:
+            match[i] = j
+            used_b[j] = True
+    return match
+
+
+def resolve_calibration(folder: Path, calib: str | os.PathLike | None, camera: str | None) -> Undistorter:
+    """Calibration by priority: ``calib`` file > ``camera`` preset > ``folder/camera.txt``."""
+    if calib is not None:
+        return load_calibration(calib)
+    if camera is not None:
+        return preset(camera)
+    default = folder / "camera.txt"
+    if default.is_file():
+        return load_calibration(default)
+    raise CalibrationError(
+        f"no camera calibration found for {folder}: give (1) a calibration file (calib), "
+        f"(2) a camera preset name (camera: {', '.join(TUM_PRESETS)}), or (3) put a "
+        f"camera.txt into {folder}"
+    )
+
+
+class TumRgbdSequence:
+    """A TUM RGB-D sequence: ``len()``, ``seq[i] -> Frame``, timestamps, camera, ground truth."""
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        calib: str | os.PathLike | None = None,
+        camera: str | None = None,
+        depth_scale: float = 5000.0,
+        max_frames: int | None = None,
+    ) -> None:
+        self.path = Path(path)
+        if not self.path.is_dir():
+            raise InputError(f"sequence folder {self.path} does not exist")
+        rgb_list = self.path / "rgb.txt"
+        if not rgb_list.is_file():
+            raise InputError(f"{self.path} has no rgb.txt (not a TUM RGB-D sequence)")
+        if max_frames is not None and max_frames < 1:
+            raise InputError(f"max_frames must be at least 1, got {max_frames}")
+        if not depth_scale > 0:
+            raise InputError(f"depth_scale must be positive, got {depth_scale}")
+        self.depth_scale = float(depth_scale)
+
+        stamps, rows, numbers = _read_list(rgb_list, 1, "timestamp filename")
+        if stamps.size == 0:
+            raise InputError(f"{rgb_list} lists no images")
+        _check_increasing(rgb_list, stamps, numbers)
+        if max_frames is not None:
+            stamps, rows = stamps[:max_frames], rows[:max_frames]
+        self._stamps = stamps
+        self._rgb = [self.path / r[0] for r in rows]
+
+        self._depth: list[Path | None] = [None] * len(self._rgb)
+        depth_list = self.path / "depth.txt"
+        if depth_list.is_file():
+            d_stamps, d_rows, _ = _read_list(depth_list, 1, "timestamp filename")
+            match = associate(stamps, d_stamps)
+            self._depth = [self.path / d_rows[j][0] if j >= 0 else None for j in match]
+
+        self._gt_file = self.path / "groundtruth.txt"
+        self._gt: tuple[np.ndarray, np.ndarray] | None = None
+
+        self._undistorter = resolve_calibration(self.path, calib, camera)
+        first = self._read_grey(0)
+        h, w = first.shape
+        if (w, h) != self._undistorter.input_size:
+            W, H = self._undistorter.input_size
+            raise InputError(
+                f"{self._rgb[0]}: image size {w}x{h} differs from the calibration input size "
+                f"{W}x{H} ({self._undistorter.source})"
+            )
+        check_pyramid_size(self._undistorter.camera)
+
+    # -- basic interface ------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return len(self._rgb)
+
+    def __getitem__(self, i: int) -> Frame:
+        n = len(self)
+        if not -n <= i < n:
+            raise IndexError(f"frame {i} out of range (sequence has {n} frames)")
+        i %= n
+        grey = self._read_grey(i)
+        depth_raw = None
+        depth_path = self._depth[i]
+        if depth_path is not None:
+            depth_raw = cv2.imread(str(depth_path), cv2.IMREAD_UNCHANGED)
+            if depth_raw is None:
+                raise InputError(f"depth image {depth_path} is missing or unreadable")
+        return make_frame(
+            i,
+            float(self._stamps[i]),
+            grey,
+            self._undistorter,
+            str(self._rgb[i]),
+            depth_raw=depth_raw,
+            depth_scale=self.depth_scale,
+            depth_path=str(depth_path),
+        )
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
+
+    def _read_grey(self, i: int) -> np.ndarray:
+        p = self._rgb[i]
+        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        if img is None:
+            raise InputError(f"image {p} (rgb.txt entry {i + 1}) is missing or unreadable")
+        return img
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        """Colour-frame timestamps (seconds, float64), one per frame."""
+        return self._stamps.copy()
+
+    @property
+    def camera(self) -> Camera:
+        """The undistorted pinhole camera of the frames."""
+        return self._undistorter.camera
+
+    @property
+    def undistorter(self) -> Undistorter:
+        return self._undistorter
+
+    @property
+    def has_depth(self) -> np.ndarray:
+        """Boolean per frame: a depth image was associated."""
+        return np.array([d is not None for d in self._depth], dtype=bool)
+
+    # -- ground truth ---------------------------------------------------------------------------
+    @property
+    def has_groundtruth(self) -> bool:
+        return self._gt_file.is_file()
+
+    def groundtruth(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(stamps (N,), poses (N, 7))``, poses ``tx ty tz qx qy qz qw`` camera-to-world, sorted."""
+        if self._gt is None:
+            if not self.has_groundtruth:
+                raise InputError(f"{self.path} has no groundtruth.txt")
+            stamps, rows, numbers = _read_list(self._gt_file, 7, "timestamp tx ty tz qx qy qz qw")
+            try:
+                poses = np.array(rows, dtype=np.float64).reshape(-1, 7)
+            except ValueError:
+                bad = next(k for k, r in enumerate(rows) if not _all_float(r))
+                raise InputError(
+                    f"{self._gt_file} line {numbers[bad]}: non-numeric pose {' '.join(rows[bad])!r}"
+                ) from None
+            order = np.argsort(stamps, kind="stable")
+            self._gt = (stamps[order], poses[order])
+        return self._gt[0].copy(), self._gt[1].copy()
+
+    def groundtruth_for(self, stamps: np.ndarray, max_dt: float = 0.02) -> np.ndarray:
+        """Nearest ground-truth pose per stamp ``(N, 7)``; NaN rows where none is within ``max_dt``."""
+        gt_t, gt_p = self.groundtruth()
+        q = np.asarray(stamps, dtype=np.float64).reshape(-1)
+        out = np.full((q.size, 7), np.nan)
+        if gt_t.size == 0:
+            return out
+        k = np.searchsorted(gt_t, q)
+        lo = np.clip(k - 1, 0, gt_t.size - 1)
+        hi = np.clip(k, 0, gt_t.size - 1)
+        nearest = np.where(np.abs(gt_t[lo] - q) <= np.abs(gt_t[hi] - q), lo, hi)
+        ok = np.abs(gt_t[nearest] - q) <= max_dt
+        out[ok] = gt_p[nearest[ok]]
+        return out
+
+
+def _all_float(tokens: list[str]) -> bool:
+    try:
+        [float(t) for t in tokens]
+    except ValueError:
+        return False
+    return True
