@@ -1,0 +1,155 @@
+"""OpenCL runtime: choosing a device and building the kernel programs.
+
+Device choice, in order of precedence:
+
+1. ``--device SPEC`` on the command line (or ``Runtime(device=SPEC)``);
+2. the ``PYOPENCL_CTX`` environment variable (pyopencl's convention);
+3. the first PoCL CPU device, else the first device of the first platform.
+
+``SPEC`` is ``P`` or ``P:D`` (platform and device indices, as ``lsdflow devices`` lists them, and
+as ``PYOPENCL_CTX`` takes them) or a case-insensitive substring of ``"<platform> / <device>"``,
+e.g. ``pocl``, ``nvidia`` or ``rtx``. A spec that matches nothing raises :class:`DeviceError`
+listing what exists.
+
+Programs are real ``.cl`` files under ``kernels/``; tunable parameters reach them as ``-D``
+options only (a documented table in each pipeline's launcher -> the build options -> checked in
+the kernel with ``#error``). Headers are found through ``-I kernels``. PoCL caches compiled
+binaries in ``$POCL_CACHE_DIR`` keyed by source, options and included headers; this module adds an
+in-process cache so one program is built once per context and option set.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+import pyopencl as cl
+
+from . import KERNEL_DIR
+from .errors import DeviceError
+
+
+@dataclass(frozen=True)
+class DeviceInfo:
+    platform_index: int
+    device_index: int
+    platform: str
+    device: str
+    version: str
+
+    @property
+    def spec(self) -> str:
+        return f"{self.platform_index}:{self.device_index}"
+
+    def __str__(self) -> str:
+        return f"[{self.spec}] {self.platform} / {self.device} ({self.version})"
+
+
+def list_devices() -> list[DeviceInfo]:
+    """All OpenCL devices of all platforms, with the indices ``--device P:D`` takes."""
+    out: list[DeviceInfo] = []
+    try:
+        platforms = cl.get_platforms()
+    except cl.Error:
+        return out
+    for pi, p in enumerate(platforms):
+        try:
+            devices = p.get_devices()
+        except cl.Error:
+            continue
+        for di, d in enumerate(devices):
+            out.append(DeviceInfo(pi, di, p.name.strip(), d.name.strip(), p.version.strip()))
+    return out
+
+
+def _resolve(spec: str, infos: list[DeviceInfo]) -> DeviceInfo:
+    spec = spec.strip()
+    parts = spec.split(":")
+    if all(p.isdigit() for p in parts) and 1 <= len(parts) <= 2:
+        pi = int(parts[0])
+        di = int(parts[1]) if len(parts) == 2 else 0
+        for info in infos:
+            if info.platform_index == pi and info.device_index == di:
+                return info
+    else:
+        needle = spec.lower()
+        aliases = {"pocl": "portable computing language"}
+        needle = aliases.get(needle, needle)
+        for info in infos:
+            if needle in f"{info.platform} / {info.device}".lower():
+                return info
+    listing = "\n  ".join(str(i) for i in infos) or "(no OpenCL platform found: install pyopencl[pocl])"
+    raise DeviceError(f"unknown OpenCL device {spec!r}; available devices:\n  {listing}")
+
+
+def select_device(spec: str | None = None) -> cl.Device:
+    """Return the device named by ``spec``, ``PYOPENCL_CTX`` or the default (see module doc)."""
+    infos = list_devices()
+    if not infos:
+        raise DeviceError(
+            "no OpenCL device found; `pip install pyopencl[pocl]` provides a CPU device (PoCL)"
+        )
+    if spec is None:
+        spec = os.environ.get("PYOPENCL_CTX") or None
+    if spec is None:
+        chosen = next((i for i in infos if "portable computing language" in i.platform.lower()), infos[0])
+    else:
+        chosen = _resolve(spec, infos)
+    return cl.get_platforms()[chosen.platform_index].get_devices()[chosen.device_index]
+
+
+def describe(device: cl.Device) -> str:
+    return f"{device.platform.name.strip()} / {device.name.strip()}"
+
+
+def _format_define(name: str, value: object) -> str:
+    if isinstance(value, bool):
+        value = int(value)
+    if isinstance(value, (float, np.floating)):
+        return f"-D{name}={float(value)!r}f"
+    return f"-D{name}={value}"
+
+
+@dataclass
+class Runtime:
+    """An OpenCL context and in-order queue on one device, plus a program cache."""
+
+    device_spec: str | None = None
+    device: cl.Device = field(init=False)
+    context: cl.Context = field(init=False)
+    queue: cl.CommandQueue = field(init=False)
+    _programs: dict = field(init=False, default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.device = select_device(self.device_spec)
+        self.context = cl.Context([self.device])
+        self.queue = cl.CommandQueue(self.context)
+
+    @property
+    def name(self) -> str:
+        return describe(self.device)
+
+    def program(self, source_file: str, defines: Mapping[str, object] | None = None) -> cl.Program:
+        """Build ``kernels/<source_file>`` with ``-D`` options from ``defines`` (cached)."""
+        defines = dict(defines or {})
+        key = (source_file, tuple(sorted(defines.items())))
+        prg = self._programs.get(key)
+        if prg is not None:
+            return prg
+        path = KERNEL_DIR / source_file
+        if not path.is_file():
+            raise FileNotFoundError(f"kernel source {path} is missing (is the checkout complete?)")
+        source = path.read_text()
+        options = [f"-I{KERNEL_DIR}", "-w"] + [_format_define(k, v) for k, v in sorted(defines.items())]
+        try:
+            prg = cl.Program(self.context, source).build(options=options)
+        except cl.RuntimeError as exc:  # build failure: keep the compiler log, name the file
+            raise RuntimeError(f"OpenCL build of {path} failed with {options}:\n{exc}") from exc
+        self._programs[key] = prg
+        return prg
+
+
+def kernel_path(source_file: str) -> Path:
+    return KERNEL_DIR / source_file

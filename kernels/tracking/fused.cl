@@ -1,0 +1,44 @@
+/* kernels/tracking/fused.cl -- the fused tracking variant: the same five stage functions composed
+ * in one single-work-item kernel, blocks passed in registers instead of channels.
+ *
+ * Same inputs and outputs as the dataflow pipeline (kernels/tracking/pipeline.cl): keypoints in,
+ * per-compute-unit sums and per-keypoint flags out, bit-identical to it. It exists so that a
+ * tuning sweep can compare dataflow against fused on the same device.
+ *
+ * Arguments : kp_xyzd, kp_iv, n_blk, T, cam, frame, result, flags
+ * Parameters: TRACK_BANKS, TRACK_UNROLL, TRACK_FIXED_POINT, TRACK_CU
+ */
+#define LSD_FUNCTIONS_ONLY
+#include "tracking/read.cl"
+#include "tracking/project.cl"
+#include "tracking/interp.cl"
+#include "tracking/residual.cl"
+#include "tracking/accumulate.cl"
+
+STAGE_KERNEL void track_fused(__global const float *restrict kp_xyzd,
+                              __global const float *restrict kp_iv, const uint n_blk,
+                              const lsd_pose T, const lsd_camera cam,
+                              __global const track_pixel *restrict frame,
+                              __global float *restrict result, __global uchar *restrict flags)
+{
+    vfloat acc[TRACK_LANE_BANKS][TRACK_NSUM] REGISTER_ARRAY;
+    track_acc_clear(acc);
+    const size_t base = (size_t)LSD_CU_ID * n_blk;
+    PIPELINE_LOOP
+    for (uint i = 0; i < n_blk; ++i) {
+        track_point p;
+        track_attr a;
+        track_uv uv;
+        track_warped w;
+        track_sample s;
+        track_term t;
+        track_read_block(kp_xyzd + (base + i) * 4 * TRACK_UNROLL,
+                         kp_iv + (base + i) * 2 * TRACK_UNROLL, &p, &a);
+        track_project_block(p, T, cam, &uv, &w);
+        track_interp_block(frame, cam.width, uv, &s);
+        track_residual_block(a, w, s, T, cam, &t);
+        track_acc_add(acc[i % TRACK_LANE_BANKS], t);
+        VSTORE(VCONVERT(uchar, t.flags), flags + (base + i) * TRACK_UNROLL);
+    }
+    track_acc_finish(acc, result);
+}

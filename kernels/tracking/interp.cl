@@ -1,0 +1,114 @@
+/* kernels/tracking/interp.cl -- tracking stage 3: frame-cache fetch and sub-pixel interpolation.
+ *
+ * For each projected point, fetch the 4x4 window of the current frame around it (rows y0-1..y0+2,
+ * columns x0-1..x0+2 with x0 = floor(u), y0 = floor(v): four row reads of four pixels), compute
+ * the half central differences dx, dy of the 4 centre pixels on the fly (facts 3:
+ * dx = (I(x+1,y) - I(x-1,y)) / 2) and interpolate I, dx, dy bilinearly at (u, v). Gradients are
+ * never precomputed or stored. The in-bounds flag travels with the point; an invalid lane
+ * arrives with the safe address (2, 2), is fetched like any other and skipped downstream.
+ *
+ * Frame cache: TRACK_FIXED_POINT = 1 stores pixels as Q8.8 (ushort, value * 256; exact for the
+ * 2x2-mean pyramid of 8-bit images up to level 4). The horizontal pass is exact integer
+ * arithmetic with Q0.8 weights (the fraction truncated to 1/256 pixel): values up to 2^24, the
+ * vertical pass multiplies them by the Q0.8 row weights in float and scales to float at the end
+ * (the thesis's fixed-point cache and interpolation, converted to float for the next unit).
+ * TRACK_FIXED_POINT = 0 stores float pixels and interpolates in float.
+ *
+ * Memory in : frame[y * width + x]  track_pixel, the current frame at this pyramid level
+ * Channels  : ch_project_to_interp  (track_uv)     in,  n_blk blocks per compute unit
+ *             ch_interp_to_residual (track_sample) out, n_blk blocks per compute unit
+ * Arguments : n_blk, frame, width
+ * Parameters: TRACK_FIXED_POINT, TRACK_UNROLL, TRACK_CU
+ */
+#include "tracking/channels.h"
+
+static inline void track_interp_block(__global const track_pixel *restrict frame, const int width,
+                                      const track_uv uv, track_sample *s)
+{
+    const vfloat x0f = floor(uv.u);
+    const vfloat y0f = floor(uv.v);
+    const vfloat fx = uv.u - x0f;
+    const vfloat fy = uv.v - y0f;
+    int xs[LSD_VEC], ys[LSD_VEC];
+    VSTORE(VCONVERT(int, x0f), xs);
+    VSTORE(VCONVERT(int, y0f), ys);
+    /* the window, lane by lane: 4 row reads of 4 pixels each */
+    track_pixel win[4][4][LSD_VEC];
+    VLANE_LOOP(l) {
+        __global const track_pixel *origin =
+            frame + (size_t)(ys[l] - 1) * (size_t)width + (size_t)(xs[l] - 1);
+        UNROLL_LOOP(4)
+        for (int r = 0; r < 4; ++r) {
+            const track_pixel4 row = vload4(0, origin + r * width);
+            win[r][0][l] = row.s0;
+            win[r][1][l] = row.s1;
+            win[r][2][l] = row.s2;
+            win[r][3][l] = row.s3;
+        }
+    }
+#if TRACK_FIXED_POINT
+    vint w[4][4];
+    UNROLL_LOOP(4)
+    for (int r = 0; r < 4; ++r) {
+        UNROLL_LOOP(4)
+        for (int c = 0; c < 4; ++c) w[r][c] = VCONVERT(int, VLOAD(win[r][c]));
+    }
+    const vint ax = VCONVERT(int, fx * 256.0f); /* truncation */
+    const vint ay = VCONVERT(int, fy * 256.0f);
+    const vint bx = 256 - ax;
+    const vint by = 256 - ay;
+    /* horizontal pass, exact: Q8.16 (gradients as raw differences, halved at the end) */
+    const vint i0 = bx * w[1][1] + ax * w[1][2];
+    const vint i1 = bx * w[2][1] + ax * w[2][2];
+    const vint gx0 = bx * (w[1][2] - w[1][0]) + ax * (w[1][3] - w[1][1]);
+    const vint gx1 = bx * (w[2][2] - w[2][0]) + ax * (w[2][3] - w[2][1]);
+    const vint gy0 = bx * (w[2][1] - w[0][1]) + ax * (w[2][2] - w[0][2]);
+    const vint gy1 = bx * (w[3][1] - w[1][1]) + ax * (w[3][2] - w[1][2]);
+    /* vertical pass */
+    const vfloat fby = VCONVERT(float, by);
+    const vfloat fay = VCONVERT(float, ay);
+    s->intensity = (fby * VCONVERT(float, i0) + fay * VCONVERT(float, i1)) * (1.0f / 16777216.0f);
+    s->gx = (fby * VCONVERT(float, gx0) + fay * VCONVERT(float, gx1)) * (0.5f / 16777216.0f);
+    s->gy = (fby * VCONVERT(float, gy0) + fay * VCONVERT(float, gy1)) * (0.5f / 16777216.0f);
+#else
+    vfloat w[4][4];
+    UNROLL_LOOP(4)
+    for (int r = 0; r < 4; ++r) {
+        UNROLL_LOOP(4)
+        for (int c = 0; c < 4; ++c) w[r][c] = VLOAD(win[r][c]);
+    }
+    const vfloat bx = 1.0f - fx;
+    const vfloat by = 1.0f - fy;
+    const vfloat i0 = bx * w[1][1] + fx * w[1][2];
+    const vfloat i1 = bx * w[2][1] + fx * w[2][2];
+    const vfloat gx0 = bx * (0.5f * (w[1][2] - w[1][0])) + fx * (0.5f * (w[1][3] - w[1][1]));
+    const vfloat gx1 = bx * (0.5f * (w[2][2] - w[2][0])) + fx * (0.5f * (w[2][3] - w[2][1]));
+    const vfloat gy0 = bx * (0.5f * (w[2][1] - w[0][1])) + fx * (0.5f * (w[2][2] - w[0][2]));
+    const vfloat gy1 = bx * (0.5f * (w[3][1] - w[1][1])) + fx * (0.5f * (w[3][2] - w[1][2]));
+    s->intensity = by * i0 + fy * i1;
+    s->gx = by * gx0 + fy * gx1;
+    s->gy = by * gy0 + fy * gy1;
+#endif
+    s->valid = uv.valid;
+}
+
+#ifndef LSD_FUNCTIONS_ONLY
+STAGE_KERNEL void track_interp(const uint n_blk, __global const track_pixel *restrict frame,
+                               const int width
+                               CH_IN(ch_project_to_interp, track_uv)
+                               CH_OUT(ch_interp_to_residual, track_sample))
+{
+    CH_OPEN(ch_project_to_interp);
+    CH_OPEN(ch_interp_to_residual);
+    PIPELINE_LOOP
+    for (uint i = 0; i < n_blk; ++i) {
+        track_uv uv;
+        track_sample s;
+        CH_READ(ch_project_to_interp, uv);
+        track_interp_block(frame, width, uv, &s);
+        CH_WRITE(ch_interp_to_residual, s);
+    }
+    CH_CLOSE_READ(ch_project_to_interp);
+    CH_CLOSE_WRITE(ch_interp_to_residual);
+}
+#endif
