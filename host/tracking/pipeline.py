@@ -126,6 +126,11 @@ def to_block_layout(columns: np.ndarray, n_total: int, unroll: int) -> np.ndarra
     return np.ascontiguousarray(lanes.reshape(-1, unroll, nf).transpose(0, 2, 1)).reshape(-1)
 
 
+def from_block_layout(flat: np.ndarray, n_fields: int, unroll: int) -> np.ndarray:
+    """Inverse of :func:`to_block_layout`: flat blocked layout -> (n_slots, F) columns."""
+    return np.ascontiguousarray(flat.reshape(-1, n_fields, unroll).transpose(0, 2, 1)).reshape(-1, n_fields)
+
+
 @dataclass
 class LevelKeypoints:
     """The keypoints of one keyframe pyramid level on the device (layout: module docstring)."""
