@@ -108,14 +108,21 @@ class ParamTable:
 
 
 def parse_overrides(items: Sequence[str], table: ParamTable) -> dict:
-    """``NAME=VALUE`` strings from the command line (``--param``) -> validated dict."""
-    raw = {}
+    """``NAME=VALUE`` strings from the command line (``--param``) -> {NAME: checked value}.
+
+    Only the given names are returned; cross-parameter rules are checked later, by ``resolve``
+    on the merged values.
+    """
+    out = {}
     for item in items:
         if "=" not in item:
             raise ParamError(f"--param expects NAME=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        raw[k.strip()] = v.strip()
-    return table.resolve(raw, source="--param")
+        k, v = (x.strip() for x in item.split("=", 1))
+        if k not in table.params:
+            raise ParamError(f"--param: unknown {table.pipeline} parameter {k!r}; known: "
+                             f"{', '.join(table.params)}")
+        out[k] = table.params[k].check(v, "--param")
+    return out
 
 
 def load_tuning(path: str | Path, table: ParamTable) -> dict:

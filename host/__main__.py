@@ -1,0 +1,6 @@
+"""``python -m host`` is the ``lsdflow`` command."""
+import sys
+
+from .cli import main
+
+sys.exit(main())

@@ -1,0 +1,96 @@
+"""Benchmarks: numbers printed by ``lsdflow bench``, never asserted in tests.
+
+``bench_tracking``: the depth-source tracking loop over a sequence (by default a rendered
+640x480 synthetic one, cached under the system temp folder), after one untimed warm-up pass so
+PoCL's lazy per-size compilation is not counted. ``track_ms`` is all LM iterations of one frame,
+levels 4 -> 1 (the time of ``SE3Tracker.track``); the same (keyframe, frame, initial pose)
+triples are then tracked with the NumPy reference evaluator for ``reference_ms``.
+"""
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import constants as C
+
+
+def default_bench_sequence(frames: int) -> Path:
+    from .synth import render_sequence
+
+    path = Path(tempfile.gettempdir()) / f"lsdflow-bench-xyz-{frames}f-640x480"
+    if not (path / "rgb.txt").is_file():
+        render_sequence(path, frames=frames, motion="xyz", seed=0, overwrite=True)
+    return path
+
+
+def _percentiles(ms: list[float]) -> dict:
+    a = np.asarray(ms, np.float64)
+    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
+            "p99": float(np.percentile(a, 99)), "mean": float(a.mean()), "max": float(a.max())}
+
+
+def bench_tracking(args, params: dict) -> dict:
+    from .datasets import open_sequence
+    from .opencl import Runtime
+    from .system import DepthSourceSystem
+    from .tracker import ReferenceEvaluator, SE3Tracker
+
+    n = args.frames + 1
+    path = args.sequence if args.sequence is not None else default_bench_sequence(n)
+    seq = open_sequence(path, calib=args.calib, camera=args.camera, max_frames=args.max_frames or n)
+    frames = [seq[i] for i in range(min(n, len(seq)))]
+    rt = Runtime(args.device)
+
+    warm = DepthSourceSystem(rt, seq.camera, params)
+    for f in frames:
+        warm.process(f)
+
+    system = DepthSourceSystem(rt, seq.camera, params)
+    pairs = []
+    for f in frames:
+        kf = system.keyframe
+        init = system._last_frame_to_kf.inverse() if kf is not None else None
+        rec = system.process(f)
+        if rec.evaluations:
+            pairs.append((kf, f, init, rec))
+    tracked = [p[3] for p in pairs]
+    track = _percentiles([r.track_ms for r in tracked])
+    pyr = _percentiles([r.pyramid_ms for r in system.records])
+
+    tracker = SE3Tracker()
+    ref_ms = []
+    from .pyramid import FramePyramid
+
+    for kf, f, init, _ in pairs[:max(0, args.reference_frames)]:
+        pyramid = FramePyramid(rt, f.camera, fixed_point=system.pipeline.fixed_point).load(f.image)
+        ev = ReferenceEvaluator.from_device(kf.reference, pyramid, system.pipeline.fixed_point)
+        t0 = time.perf_counter()
+        tracker.track(ev, init)
+        ref_ms.append((time.perf_counter() - t0) * 1e3)
+
+    cam = seq.camera
+    result = {
+        "what": "tracking",
+        "device": rt.name,
+        "sequence": str(path),
+        "input_size": f"{cam.width}x{cam.height}",
+        "frames": len(tracked),
+        "track_ms_median": track["median"],
+        "track_ms_p95": track["p95"],
+        "track_ms_p99": track["p99"],
+        "track_ms_mean": track["mean"],
+        "reference_ms_median": float(np.median(ref_ms)) if ref_ms else None,
+        "reference_frames": len(ref_ms),
+        "speedup_vs_reference": (float(np.median(ref_ms)) / track["median"]) if ref_ms else None,
+        "keypoints_median": float(np.median([r.keypoints for r in tracked])),
+        "evaluations_median": float(np.median([sum(r.evaluations.values()) for r in tracked])),
+        "pyramid_ms_median": pyr["median"],
+        "keyframes": len(system.keyframes),
+        "lost_frames": sum(r.lost for r in tracked),
+        "params": params,
+        "levels": f"{C.SE3_TRACKING_MAX_LEVEL - 1}..{C.SE3_TRACKING_MIN_LEVEL}",
+    }
+    return result
