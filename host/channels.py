@@ -76,6 +76,14 @@ class ChannelGraph:
 
     def check_stage(self, stage: str, inputs: Sequence[str], outputs: Sequence[str]) -> None:
         """Raise ValueError unless ``stage`` consumes exactly ``inputs`` and produces ``outputs``."""
+        named = list(inputs) + list(outputs)
+        unknown = [n for n in named if n not in self.channels]
+        if unknown:
+            raise ValueError(f"{self.name}: stage {stage} names unknown channels {unknown}"
+                             f" (have {self.order})")
+        repeated = sorted({n for n in named if named.count(n) > 1})
+        if repeated:  # the set comparison below would not see it; the bound arguments would shift
+            raise ValueError(f"{self.name}: stage {stage} names {repeated} more than once")
         for n in inputs:
             if self[n].consumer != stage:
                 raise ValueError(f"{self.name}: {n} is consumed by {self[n].consumer}, not {stage}")

@@ -86,7 +86,7 @@
 #define IVDEP
 #define REGISTER_ARRAY
 
-#define CHANNEL(name, type, depth)
+#define CHANNEL(name, type, fifo_depth)
 #define CH_IN(name, type)                                                                     \
     , __global const type *restrict name##_fifo, __global uint *restrict name##_ctl,          \
         const uint name##_slot, const uint name##_cap
@@ -121,7 +121,9 @@
 #define IVDEP LSD_PRAGMA(ivdep)
 #define REGISTER_ARRAY __attribute__((register))
 
-#define CHANNEL(name, type, depth) channel type name[LSD_CU] __attribute__((depth(depth)));
+/* (the depth parameter must not be called `depth`: it would replace the attribute's name too) */
+#define CHANNEL(name, type, fifo_depth)                                                       \
+    channel type name[LSD_CU] __attribute__((depth(fifo_depth)));
 #define CH_IN(name, type)
 #define CH_OUT(name, type)
 #define CH_OPEN(name) (void)0
@@ -141,7 +143,8 @@
 #define IVDEP
 #define REGISTER_ARRAY __attribute__((xcl_array_partition(complete, 0)))
 
-#define CHANNEL(name, type, depth) pipe type name __attribute__((xcl_reqd_pipe_depth(depth)));
+#define CHANNEL(name, type, fifo_depth)                                                       \
+    pipe type name __attribute__((xcl_reqd_pipe_depth(fifo_depth)));
 #define CH_IN(name, type)
 #define CH_OUT(name, type)
 #define CH_OPEN(name) (void)0
