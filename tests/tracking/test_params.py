@@ -1,0 +1,215 @@
+"""The tracking parameter table: Python (host/tracking/params.py) and kernel header
+(kernels/tracking/params.h) agree, bad values are refused on both sides, and tuning files are
+validated by host.params.load_tuning.
+"""
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from host import KERNEL_DIR
+from host.errors import InputError, ParamError
+from host.params import load_tuning, save_tuning
+from host.tracking.params import TRACKING_PARAMS
+
+HEADER = KERNEL_DIR / "tracking" / "params.h"
+
+
+def _header_text() -> str:
+    return HEADER.read_text().replace("\\\n", " ")  # join continued preprocessor lines
+
+
+def _header_defaults() -> dict[str, int]:
+    return {m[1]: int(m[2]) for m in
+            re.finditer(r"#ifndef (TRACK_\w+)\s*\n#define \1 (-?\d+)\s*\n#endif", _header_text())}
+
+
+def _header_checks() -> list[tuple[str, str]]:
+    """(condition, #error message) of every check in the header."""
+    return re.findall(r"#if ([^\n]*)\n#error \"([^\"]*)\"", _header_text())
+
+
+def _header_allowed() -> dict[str, set[int]]:
+    """Allowed values from the #error checks: `X != a && X != b ...` or `X < lo || X > hi`."""
+    allowed: dict[str, set[int]] = {}
+    for cond, _ in _header_checks():
+        clauses = [c.strip() for c in re.split(r"&&|\|\|", cond)]
+        ne = [re.fullmatch(r"(TRACK_\w+) != (\d+)", c) for c in clauses]
+        if all(ne) and len({m[1] for m in ne}) == 1:
+            allowed[ne[0][1]] = {int(m[2]) for m in ne}
+            continue
+        rng = re.fullmatch(r"(TRACK_\w+) < (\d+) \|\| \1 > (\d+)", cond.strip())
+        if rng:
+            allowed[rng[1]] = set(range(int(rng[2]), int(rng[3]) + 1))
+    return allowed
+
+
+def _header_table() -> dict[str, tuple[str, str]]:
+    """name -> (default, allowed) columns of the table in the head comment."""
+    rows = re.findall(r"\* \| (TRACK_\w+)\s*\| ([^|]*)\| ([^|]*)\|", HEADER.read_text())
+    return {name: (default.strip(), allowed.strip()) for name, default, allowed in rows}
+
+
+def _defines():
+    return [p for p in TRACKING_PARAMS if p.kind == "define"]
+
+
+def test_header_and_table_name_the_same_defines():
+    names = {p.name for p in _defines()}
+    assert set(_header_defaults()) == names
+    assert set(_header_allowed()) == names
+    assert set(_header_table()) == names
+
+
+def test_header_defaults_equal_the_table_defaults():
+    defaults = _header_defaults()
+    table = _header_table()
+    for p in _defines():
+        assert defaults[p.name] == p.default, p.name
+        assert table[p.name][0] == str(p.default), f"{p.name} in the head comment"
+
+
+def test_header_checks_allow_exactly_the_table_choices():
+    allowed = _header_allowed()
+    table = _header_table()
+    for p in _defines():
+        assert allowed[p.name] == set(p.choices), p.name
+        listed = [int(x) for x in re.findall(r"\d+", table[p.name][1])]
+        assert (listed[0], listed[-1]) == (min(p.choices), max(p.choices)), \
+            f"{p.name}: head comment says {table[p.name][1]!r}"
+
+
+def test_header_checks_the_banks_unroll_constraint():
+    conditions = [c.strip() for c, _ in _header_checks()]
+    assert "TRACK_BANKS % TRACK_UNROLL != 0" in conditions
+
+
+def test_defaults_resolve_to_the_documented_values():
+    values = TRACKING_PARAMS.resolve({})
+    assert values == {"TRACK_BANKS": 16, "TRACK_UNROLL": 16, "TRACK_FIXED_POINT": 1,
+                      "TRACK_CU": 2, "TRACK_VARIANT": "dataflow"}
+    assert "TRACK_VARIANT" not in TRACKING_PARAMS.defines(values)  # a host choice, no -D
+
+
+@pytest.mark.parametrize("name, value", [("TRACK_BANKS", 3), ("TRACK_BANKS", 128),
+                                         ("TRACK_UNROLL", 3), ("TRACK_FIXED_POINT", 2),
+                                         ("TRACK_CU", 0), ("TRACK_CU", 9),
+                                         ("TRACK_VARIANT", "pipelined")])
+def test_bad_value_names_the_parameter_and_its_allowed_values(name, value):
+    p = TRACKING_PARAMS.params[name]
+    with pytest.raises(ParamError) as err:
+        TRACKING_PARAMS.resolve({name: value})
+    message = str(err.value)
+    assert name in message and repr(value) in message
+    assert ", ".join(map(str, p.choices)) in message
+
+
+def test_unknown_parameter_is_named():
+    with pytest.raises(ParamError, match="TRACK_BANKZ"):
+        TRACKING_PARAMS.resolve({"TRACK_BANKZ": 16})
+
+
+@pytest.mark.parametrize("banks, unroll", [(4, 16), (8, 16), (2, 4), (1, 2)])
+def test_banks_must_be_a_multiple_of_unroll(banks, unroll):
+    with pytest.raises(ParamError, match="multiple of TRACK_UNROLL") as err:
+        TRACKING_PARAMS.resolve({"TRACK_BANKS": banks, "TRACK_UNROLL": unroll})
+    assert f"({banks})" in str(err.value) and f"({unroll})" in str(err.value)
+
+
+@pytest.mark.parametrize("banks, unroll", [(16, 16), (32, 16), (4, 1), (8, 4)])
+def test_banks_that_are_multiples_of_unroll_are_accepted(banks, unroll):
+    values = TRACKING_PARAMS.resolve({"TRACK_BANKS": banks, "TRACK_UNROLL": unroll})
+    assert (values["TRACK_BANKS"], values["TRACK_UNROLL"]) == (banks, unroll)
+
+
+@pytest.mark.parametrize("defines, message", [
+    ({"TRACK_BANKS": 3, "TRACK_UNROLL": 1}, "TRACK_BANKS must be 1, 2, 4, 8, 16, 32 or 64"),
+    ({"TRACK_BANKS": 4, "TRACK_UNROLL": 16}, "TRACK_BANKS must be a multiple of TRACK_UNROLL"),
+    ({"TRACK_UNROLL": 3}, "TRACK_UNROLL must be 1, 2, 4, 8 or 16"),
+    ({"TRACK_FIXED_POINT": 2}, "TRACK_FIXED_POINT must be 0 or 1"),
+    ({"TRACK_CU": 9}, "TRACK_CU must be in 1..8"),
+], ids=["banks-3", "banks-4-unroll-16", "unroll-3", "fixed-point-2", "cu-9"])
+def test_bad_define_stops_the_kernel_build_with_its_error(runtime, defines, message):
+    """Runtime.program passes the defines unchecked: the header's #error must stop the build."""
+    assert message in [m for _, m in _header_checks()]
+    for source in ("tracking/pipeline.cl", "tracking/fused.cl"):
+        with pytest.raises(RuntimeError) as err:
+            runtime.program(source, defines)
+        assert message in str(err.value) and source in str(err.value)
+
+
+# ---------------------------------------------------------------------------- tuning files --
+def _tuning(**overrides) -> dict:
+    doc = {"format": "lsdflow-tuning", "version": 1, "pipeline": "tracking",
+           "device": "Portable Computing Language / test",
+           "params": {"TRACK_BANKS": 32, "TRACK_UNROLL": 8, "TRACK_FIXED_POINT": 0,
+                      "TRACK_CU": 4, "TRACK_VARIANT": "fused"},
+           "measured": {"track_ms_median": 1.25}}
+    doc.update(overrides)
+    return doc
+
+
+def _write(tmp_path, doc, name="tuning.json"):
+    path = tmp_path / name
+    path.write_text(json.dumps(doc, indent=2))
+    return path
+
+
+def test_load_tuning_reads_a_valid_file(tmp_path):
+    values = load_tuning(_write(tmp_path, _tuning()), TRACKING_PARAMS)
+    assert values == _tuning()["params"]
+
+
+def test_load_tuning_fills_defaults_for_parameters_not_in_the_file(tmp_path):
+    values = load_tuning(_write(tmp_path, _tuning(params={"TRACK_CU": 1})), TRACKING_PARAMS)
+    assert values == {**TRACKING_PARAMS.defaults(), "TRACK_CU": 1}
+
+
+def test_save_then_load_tuning_round_trips(tmp_path):
+    path = tmp_path / "sub" / "best.json"
+    save_tuning(path, TRACKING_PARAMS, _tuning()["params"], device="test", measured={"ms": 2.0})
+    assert load_tuning(path, TRACKING_PARAMS) == _tuning()["params"]
+
+
+def test_load_tuning_rejects_another_pipeline(tmp_path):
+    path = _write(tmp_path, _tuning(pipeline="mapping"))
+    with pytest.raises(ParamError, match="'pipeline'") as err:
+        load_tuning(path, TRACKING_PARAMS)
+    assert str(path) in str(err.value) and "mapping" in str(err.value)
+
+
+def test_load_tuning_rejects_an_unknown_parameter(tmp_path):
+    path = _write(tmp_path, _tuning(params={"TRACK_WIDTH": 4}))
+    with pytest.raises(ParamError, match="TRACK_WIDTH") as err:
+        load_tuning(path, TRACKING_PARAMS)
+    assert str(path) in str(err.value)
+
+
+def test_load_tuning_rejects_an_out_of_range_value(tmp_path):
+    path = _write(tmp_path, _tuning(params={"TRACK_UNROLL": 32, "TRACK_BANKS": 32}))
+    with pytest.raises(ParamError, match="TRACK_UNROLL = 32 is not allowed") as err:
+        load_tuning(path, TRACKING_PARAMS)
+    assert str(path) in str(err.value) and "1, 2, 4, 8, 16" in str(err.value)
+
+
+def test_load_tuning_rejects_a_broken_constraint(tmp_path):
+    path = _write(tmp_path, _tuning(params={"TRACK_UNROLL": 16, "TRACK_BANKS": 8}))
+    with pytest.raises(ParamError, match="multiple of TRACK_UNROLL") as err:
+        load_tuning(path, TRACKING_PARAMS)
+    assert str(path) in str(err.value)
+
+
+def test_load_tuning_reports_the_line_of_malformed_json(tmp_path):
+    path = tmp_path / "broken.json"
+    path.write_text('{\n  "format": "lsdflow-tuning",\n  "version": 1,,\n  "pipeline": "tracking"\n}\n')
+    with pytest.raises(ParamError, match="line 3") as err:
+        load_tuning(path, TRACKING_PARAMS)
+    assert str(path) in str(err.value)
+
+
+def test_load_tuning_of_a_missing_file_is_an_input_error(tmp_path):
+    path = tmp_path / "absent.json"
+    with pytest.raises(InputError, match="absent.json"):
+        load_tuning(path, TRACKING_PARAMS)

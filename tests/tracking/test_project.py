@@ -1,0 +1,76 @@
+"""Stage 2 alone (kernels/tracking/project.cl) against host/reference/tracking/project.py.
+
+Input: the reference read stage's points for every slot (padding included). Output: both
+channels, compared lane by lane. The in-bounds decision must agree exactly; positions within
+POINT_RTOL (same float32 operations in the same order: bit-identical on PoCL).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from host.cltypes import camera_arg, pose_arg
+from host.lie import so3_exp
+from host.reference.tracking import track_project, track_read
+from host.tracking.project import TrackProject
+
+from .conftest import (POINT_RTOL, assert_fields, pad_slots, run_stage, small_motion,
+                       tracking_defines)
+
+POSES = {
+    "small": small_motion(),
+    # a tenth of a radian and a 0.3 translation: about a third of the points leave the image
+    "large": (so3_exp([0.05, 0.08, -0.03]).astype(np.float32),
+              np.array([0.3, -0.1, 0.2], np.float32)),
+}
+
+
+def _run_project(runtime, camera, keypoints, pose, unroll, cu):
+    R, t = pose
+    px, pv, n_blk = pad_slots(*keypoints, cu, unroll)
+    points, _ = track_read(px, pv)
+    program = runtime.program("tracking/pipeline.cl", tracking_defines(unroll, cu))
+    out = run_stage(runtime, TrackProject, program, cu, unroll, n_blk,
+                    {"ch_read_to_project": points},
+                    {"T": pose_arg(R, t), "cam": camera_arg(camera)})
+    return points, out, track_project(points, R, t, camera)
+
+
+@pytest.mark.parametrize("pose_name", sorted(POSES))
+@pytest.mark.parametrize("cu", [1, 2])
+@pytest.mark.parametrize("unroll", [1, 4, 16])
+def test_project_matches_reference(runtime, camera, keypoints, unroll, cu, pose_name):
+    points, out, (uv, warped) = _run_project(runtime, camera, keypoints, POSES[pose_name],
+                                             unroll, cu)
+    assert_fields(out["ch_project_to_interp"], uv, "ch_project_to_interp")
+    # x', y' are sums of terms of size |p|: allow POINT_RTOL of that size where they cancel
+    size = np.abs(points["x"]) + np.abs(points["y"]) + np.abs(points["z"]) + 1.0
+    size = np.where(np.isfinite(size), size, 0.0)
+    assert_fields(out["ch_project_to_residual"], warped, "ch_project_to_residual",
+                  atol={"x": POINT_RTOL * size, "y": POINT_RTOL * size, "z": POINT_RTOL * size})
+
+
+def test_project_inputs_cover_every_rejection_path(camera, keypoints):
+    """The edge keypoints do what they are meant to (so the comparison above exercises them)."""
+    R, t = small_motion()
+    points, _ = track_read(*keypoints)
+    uv, warped = track_project(points, R, t, camera)
+    valid = uv["valid"] != 0
+    behind = points["z"] < 0
+    assert np.any(valid & behind), "a point behind the camera that projects inside"
+    assert np.any(~valid & np.isnan(points["x"])), "a NaN point"
+    assert np.any(~valid & np.isinf(points["z"])), "an inf point"
+    padding = (points["idepth"] == 0) & np.isfinite(points["x"])
+    assert np.any(padding) and not np.any(valid & padding), "padding lanes stay invalid"
+    assert 0 < np.count_nonzero(~valid) < len(points) // 4
+
+
+def test_project_invalid_lanes_carry_the_safe_address(runtime, camera, keypoints):
+    _, out, (uv, _) = _run_project(runtime, camera, keypoints, POSES["large"], 16, 2)
+    got = out["ch_project_to_interp"]
+    invalid = got["valid"] == 0
+    assert np.count_nonzero(invalid) > 0
+    assert np.all(got["u"][invalid] == 2.0) and np.all(got["v"][invalid] == 2.0)
+    warped = out["ch_project_to_residual"][invalid]
+    assert np.all(warped["z"] == 1.0) and np.all(warped["usage"] == 0.0)
+    assert np.all(warped["x"] == 0.0) and np.all(warped["y"] == 0.0)

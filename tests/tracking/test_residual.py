@@ -1,0 +1,55 @@
+"""Stage 4 alone (kernels/tracking/residual.cl) against host/reference/tracking/residual.py.
+
+Inputs: the reference read, project and interp outputs for every slot, fed to the three input
+channels. The flags (in bounds, good) must agree exactly; r, the weights and the scaled
+gradients within POINT_RTOL (same float32 operations in the same order).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from host.cltypes import camera_arg, pose_arg
+from host.tracking.residual import TrackResidual
+
+from .conftest import (POINT_RTOL, assert_fields, frame_pixels, pad_slots, reference_chain,
+                       run_stage, small_motion, tracking_defines)
+
+INPUTS = ("ch_read_to_residual", "ch_project_to_residual", "ch_interp_to_residual")
+
+
+def _chain(camera, frame, keypoints, unroll, cu):
+    px, pv, n_blk = pad_slots(*keypoints, cu, unroll)
+    R, t = small_motion()
+    return reference_chain(px, pv, frame_pixels(frame, True), R, t, camera, True), n_blk
+
+
+@pytest.mark.parametrize("cu", [1, 2])
+@pytest.mark.parametrize("unroll", [1, 4, 16])
+def test_residual_matches_reference(runtime, camera, frame, keypoints, unroll, cu):
+    ref, n_blk = _chain(camera, frame, keypoints, unroll, cu)
+    R, t = small_motion()
+    program = runtime.program("tracking/pipeline.cl", tracking_defines(unroll, cu))
+    out = run_stage(runtime, TrackResidual, program, cu, unroll, n_blk,
+                    {name: ref[name] for name in INPUTS},
+                    {"T": pose_arg(R, t), "cam": camera_arg(camera)})
+    expected = ref["ch_residual_to_accumulate"]
+    # r = I_K - I_F: a difference of values up to 255
+    assert_fields(out["ch_residual_to_accumulate"], expected, "ch_residual_to_accumulate",
+                  atol={"r": POINT_RTOL * 255})
+
+
+def test_residual_inputs_cover_good_bad_and_both_huber_branches(camera, frame, keypoints):
+    ref, _ = _chain(camera, frame, keypoints, 16, 2)
+    terms = ref["ch_residual_to_accumulate"]
+    flags = terms["flags"]
+    assert np.count_nonzero(flags == 3) > 1000, "good points"
+    assert np.count_nonzero(flags == 1) > 50, "in-bounds points that fail the good test"
+    assert np.count_nonzero(flags == 0) > 0, "out-of-bounds points"
+    inb = flags != 0
+    # w = w_h w_p with w_p = 1 / (16 + var drdd^2) <= 1/16; the Huber branch makes w_h < 1
+    wp_max = 1.0 / 16.0
+    e = np.abs(terms["r"][inb]) * np.sqrt(terms["w"][inb])
+    assert np.any(e > 1.6) and np.any(e < 1.4), "residuals on both sides of the Huber threshold"
+    assert np.all(terms["w"][inb] <= wp_max) and np.all(terms["w"][inb] > 0)
+    assert np.all(terms["r"][~inb] == 0) and np.all(terms["w"][~inb] == 0)
