@@ -144,16 +144,20 @@ def scale_camera(camera: Camera, width: int, height: int) -> Camera:
     )
 
 
-def check_pyramid_size(camera: Camera, levels: int = 5) -> None:
-    """Reject an output size that is not divisible by ``2**(levels-1)`` (InputError says the fix)."""
+def check_pyramid_size(camera: Camera, levels: int = 5, source: str | None = None) -> None:
+    """Reject an output size that is not divisible by ``2**(levels-1)`` (InputError says the fix).
+
+    ``source`` (the calibration file or preset the size comes from) is named in the message.
+    """
     m = 2 ** (levels - 1)
     w, h = camera.width, camera.height
     if w % m == 0 and h % m == 0:
         return
     sw = max(m, (w // m) * m)
     sh = max(m, (h // m) * m)
+    where = f"{source}: " if source else ""
     raise InputError(
-        f"image size {w}x{h} is rejected: width and height must be multiples of {m} "
+        f"{where}image size {w}x{h} is rejected: width and height must be multiples of {m} "
         f"({levels} pyramid levels). Set line 4 of camera.txt (the output size) to a multiple "
         f"of {m}, e.g. '{sw} {sh}'."
     )

@@ -108,9 +108,14 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
     from .progress import Progress
     from .system import DepthSourceSystem, write_outputs
 
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out} exists and is not a folder")
     seq = sequence if sequence is not None else _open(args)
     if len(seq) == 0:
         raise InputError(f"{args.sequence}: the sequence has no frames")
+    if getattr(seq, "has_groundtruth", False):
+        seq.groundtruth()  # parse groundtruth.txt now: a malformed line fails before tracking
     params = tracking_params(args)
     rt = Runtime(args.device)
     system = DepthSourceSystem(rt, seq.camera, params)
@@ -197,6 +202,11 @@ def cmd_params(args) -> int:
     return 0
 
 
+def _one_line(message: str) -> str:
+    """A message on one line: continuation lines (e.g. a device listing) joined with spaces."""
+    return " ".join(part.strip() for part in message.splitlines() if part.strip())
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     handlers = {"run": lambda a: (cmd_run(a), 0)[1], "demo": cmd_demo, "synth": cmd_synth,
@@ -204,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return handlers[args.command](args)
     except LsdflowError as exc:
-        print(f"lsdflow: error: {exc}", file=sys.stderr)
+        print(f"lsdflow: error: {_one_line(str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("lsdflow: interrupted", file=sys.stderr)

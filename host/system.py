@@ -15,13 +15,16 @@ Tracking loss (facts 4.7): divergence always; a bad track only after the initial
 (5 keyframes). LSD-SLAM would start its relocaliser; in ``dataset`` mode we instead keep the
 last pose for the lost frame and re-initialise a keyframe there from the frame's own depth.
 
-Outputs (:func:`write_outputs`), each written atomically:
+Outputs (:func:`write_outputs`), written all or nothing (staged, then moved into place):
 ``trajectory.txt`` (TUM format, camera-to-world, one line per input frame, world = first camera),
 ``stats.json`` (per frame and totals), ``eval.json`` (when the sequence has ground truth),
 ``trajectory.png`` and ``tracking_ms.png``.
 """
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -199,19 +202,24 @@ def _summary(records: list[FrameRecord], wall_s: float) -> dict:
 
 def write_outputs(out_dir: Path, records: list[FrameRecord], sequence, run_info: dict,
                   wall_s: float) -> dict:
-    """Write trajectory.txt, stats.json, eval.json (with ground truth) and plots; return the summary."""
+    """Write trajectory.txt, stats.json, eval.json (with ground truth) and plots; return the summary.
+
+    All or nothing: everything that reads input (the ground truth) is computed before the first
+    file is written; the files are then written into a staging folder inside ``out_dir`` and
+    moved into place only when all of them exist. A failure leaves no new file behind, and
+    ``out_dir`` itself is removed again if this call created it.
+    """
     from . import plots
-    from .evaluate import evaluate_trajectory, write_tum_trajectory
+    from .evaluate import evaluate_trajectory, transform_trajectory, write_tum_trajectory
 
     out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"output folder {out_dir} exists and is not a folder")
     stamps = np.array([r.timestamp for r in records])
     poses = np.array([r.pose.to_tum() for r in records])
-    write_tum_trajectory(out_dir / "trajectory.txt", stamps, poses)
     summary = _summary(records, wall_s)
     result = {"summary": summary}
-    series = {"track_ms": [r.track_ms for r in records]}
-    plots.plot_series(out_dir / "tracking_ms.png", [r.index for r in records], series,
-                      "tracking time per frame (all LM iterations, levels 4..1)", "frame", "ms")
+    ev = None
     named = {"estimate": poses[:, :3]}
     if getattr(sequence, "has_groundtruth", False):
         gt = sequence.groundtruth_for(stamps)
@@ -219,15 +227,31 @@ def write_outputs(out_dir: Path, records: list[FrameRecord], sequence, run_info:
         if np.count_nonzero(ok) >= 2:
             ev = evaluate_trajectory(stamps, poses, stamps[ok], gt[ok], align="se3")
             ev["align"] = "se3"
-            write_json(out_dir / "eval.json", ev)
             result["eval"] = ev
-            from .evaluate import transform_trajectory
-
             R = np.array(ev["ate_alignment"])[:3, :3]
             t = np.array(ev["ate_alignment"])[:3, 3]
             named = {"estimate (SE3-aligned)": transform_trajectory(poses, R, t)[:, :3],
                      "ground truth": gt[ok][:, :3]}
-    plots.plot_trajectories(out_dir / "trajectory.png", named, "trajectory (top view)")
-    write_json(out_dir / "stats.json", {"run": run_info, "summary": summary,
-                                        "frames": [r.as_json() for r in records]})
+    stats = {"run": run_info, "summary": summary, "frames": [r.as_json() for r in records]}
+
+    created = not out_dir.exists()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=".lsdflow-outputs.", suffix=".tmp", dir=out_dir))
+    try:
+        write_tum_trajectory(stage / "trajectory.txt", stamps, poses)
+        plots.plot_series(stage / "tracking_ms.png", [r.index for r in records],
+                          {"track_ms": [r.track_ms for r in records]},
+                          "tracking time per frame (all LM iterations, levels 4..1)", "frame", "ms")
+        plots.plot_trajectories(stage / "trajectory.png", named, "trajectory (top view)")
+        if ev is not None:
+            write_json(stage / "eval.json", ev)
+        write_json(stage / "stats.json", stats)
+        for f in sorted(stage.iterdir()):
+            os.replace(f, out_dir / f.name)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        if created:
+            shutil.rmtree(out_dir, ignore_errors=True)
+        raise
+    shutil.rmtree(stage, ignore_errors=True)
     return result

@@ -175,7 +175,7 @@ class TumRgbdSequence:
                 f"{self._rgb[0]}: image size {w}x{h} differs from the calibration input size "
                 f"{W}x{H} ({self._undistorter.source})"
             )
-        check_pyramid_size(self._undistorter.camera)
+        check_pyramid_size(self._undistorter.camera, source=self._undistorter.source)
 
     # -- basic interface ------------------------------------------------------------------------
     def __len__(self) -> int:
@@ -190,7 +190,8 @@ class TumRgbdSequence:
         depth_raw = None
         depth_path = self._depth[i]
         if depth_path is not None:
-            depth_raw = cv2.imread(str(depth_path), cv2.IMREAD_UNCHANGED)
+            depth_raw = (cv2.imread(str(depth_path), cv2.IMREAD_UNCHANGED)
+                         if depth_path.is_file() else None)
             if depth_raw is None:
                 raise InputError(f"depth image {depth_path} is missing or unreadable")
         return make_frame(
@@ -209,7 +210,8 @@ class TumRgbdSequence:
 
     def _read_grey(self, i: int) -> np.ndarray:
         p = self._rgb[i]
-        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        # test first: cv2.imread of a missing file also prints a warning of its own on stderr
+        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) if p.is_file() else None
         if img is None:
             raise InputError(f"image {p} (rgb.txt entry {i + 1}) is missing or unreadable")
         return img

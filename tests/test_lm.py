@@ -1,0 +1,234 @@
+"""End-to-end tests of the LM tracking loop (host/tracker.py) on synthetic renders.
+
+Set-up: the keyframe is rendered at the world origin (the identity) and gets its exact rendered
+depth (``TrackingReference.from_depth``); a frame is rendered from a known camera-to-world pose
+``T_wc`` (3 cm and 2 degrees away). With the keyframe at the identity, the keyframe -> frame
+transform the tracker estimates is ``T_true = T_wc^-1``. The error of an estimate is
+``log(T_true^-1 T_est)`` (translation first, metres and radians).
+
+Bounds: the recovered pose must be within 1 mm and 0.05 degrees of the truth. Measured on PoCL:
+0.42 mm / 0.0035 deg for the generic offset and 0.12 mm / 0.0005 deg for the one along the
+optical axis (the remaining error comes from 8-bit rounding and anti-aliasing of the renders and
+from stopping at level 1, a 320x240 image). The NumPy reference evaluator differs from the device
+by 7e-7 m / 2e-7 rad (float32 banked sums on the device, float64 in the reference); it is held to
+1e-5 m and 1e-5 rad, which is 0.003 px at level 1.
+
+Images are 640x480: the synthetic textures are sized for that resolution.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from host import constants as C
+from host import synth
+from host.lie import SE3, so3_exp
+from host.opencl import Runtime
+from host.pyramid import FramePyramid, TrackingReference
+from host.tracker import (DeviceEvaluator, ReferenceEvaluator, SE3Tracker, TrackerSettings,
+                          TrackOutcome)
+from host.tracking.pipeline import TrackingPipeline, TrackResult
+
+#: acceptance bounds of a recovered pose (see module docstring)
+MAX_TRANS_ERR_M = 1e-3
+MAX_ROT_ERR_DEG = 0.05
+#: device vs NumPy reference evaluator
+REF_TRANS_TOL_M = 1e-5
+REF_ROT_TOL_RAD = 1e-5
+
+#: rotation axis and translation directions of the test offsets (unit vectors below)
+ROT_AXIS = (0.3, 1.0, -0.4)
+OFFSETS = {"generic": (1.0, -0.6, 0.5), "along_optical_axis": (0.1, 0.05, 1.0)}
+VARIANTS = {"dataflow": {"TRACK_VARIANT": "dataflow"},
+            "fused": {"TRACK_VARIANT": "fused"},
+            "dataflow_float_frame": {"TRACK_VARIANT": "dataflow", "TRACK_FIXED_POINT": 0}}
+
+
+def offset_pose(direction, cm: float = 3.0, deg: float = 2.0) -> SE3:
+    """Camera-to-world pose |t| = cm, rotation angle = deg about ROT_AXIS."""
+    d = np.asarray(direction, float)
+    a = np.asarray(ROT_AXIS, float)
+    return SE3(so3_exp(a / np.linalg.norm(a) * np.deg2rad(deg)), d / np.linalg.norm(d) * cm / 100.0)
+
+
+def pose_error(T_true: SE3, T_est: SE3) -> tuple[float, float]:
+    """(translation error in m, rotation error in degrees) of log(T_true^-1 T_est)."""
+    e = (T_true.inverse() @ T_est).log()
+    return float(np.linalg.norm(e[:3])), float(np.rad2deg(np.linalg.norm(e[3:])))
+
+
+def to_u8(image: np.ndarray) -> np.ndarray:
+    return np.clip(np.rint(image), 0, 255).astype(np.uint8)
+
+
+class RecordingEvaluator:
+    """Wraps an evaluator and keeps (level, R, t, result) of every evaluation, in order."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.log: list[tuple[int, np.ndarray, np.ndarray, TrackResult]] = []
+
+    def evaluate(self, level, R, t):
+        res = self.inner.evaluate(level, R, t)
+        self.log.append((level, np.array(R), np.array(t), res))
+        return res
+
+    def good_flags(self, level):
+        return self.inner.good_flags(level)
+
+    def level_size(self, level):
+        return self.inner.level_size(level)
+
+
+# ---------------------------------------------------------------------------------- fixtures ----
+@pytest.fixture(scope="module")
+def rt() -> Runtime:
+    return Runtime()
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return synth.make_scene(0)
+
+
+@pytest.fixture(scope="module")
+def camera():
+    return synth.default_camera(640, 480)
+
+
+@pytest.fixture(scope="module")
+def keyframe_render(scene, camera):
+    image, depth = synth.render(scene, np.eye(4), camera)
+    return to_u8(image), depth
+
+
+@pytest.fixture(scope="module")
+def frame_images(scene, camera) -> dict[str, tuple[SE3, np.ndarray]]:
+    """name -> (camera-to-world pose, 8-bit image) of the offset frames."""
+    out = {}
+    for name, direction in OFFSETS.items():
+        T_wc = offset_pose(direction)
+        out[name] = (T_wc, to_u8(synth.render_image(scene, T_wc.matrix(), camera)))
+    return out
+
+
+@pytest.fixture(scope="module")
+def pipelines(rt) -> dict[str, TrackingPipeline]:
+    return {name: TrackingPipeline(rt, params) for name, params in VARIANTS.items()}
+
+
+@pytest.fixture(scope="module")
+def keyframe(rt, camera, keyframe_render, pipelines):
+    """(pyramid, TrackingReference) of the identity keyframe (same layout for every variant)."""
+    image, depth = keyframe_render
+    p = pipelines["dataflow"]
+    pyramid = FramePyramid(rt, camera).load(image)
+    return pyramid, TrackingReference.from_depth(rt, pyramid, depth, p.compute_units, p.unroll)
+
+
+def frame_pyramid(rt, camera, image) -> FramePyramid:
+    return FramePyramid(rt, camera).load(image)
+
+
+def track(pipeline, reference, frame, T_init=None, settings=None) -> TrackOutcome:
+    return SE3Tracker(settings).track(DeviceEvaluator(pipeline, reference, frame),
+                                      SE3() if T_init is None else T_init)
+
+
+# ------------------------------------------------------------------------------- accuracy ----
+@pytest.mark.parametrize("variant", list(VARIANTS))
+@pytest.mark.parametrize("offset", list(OFFSETS))
+def test_device_tracking_recovers_the_known_offset(rt, camera, keyframe, frame_images, pipelines,
+                                                   variant, offset):
+    T_wc, image = frame_images[offset]
+    out = track(pipelines[variant], keyframe[1], frame_pyramid(rt, camera, image))
+    assert not out.diverged and out.good
+    T_true = T_wc.inverse()  # keyframe at the identity: keyframe -> frame = (frame c2w)^-1
+    trans, rot = pose_error(T_true, out.T)
+    assert trans < MAX_TRANS_ERR_M and rot < MAX_ROT_ERR_DEG, f"{trans * 1e3:.3f} mm, {rot:.4f} deg"
+    # the start (identity) is ~30 and ~40 times outside these bounds: the loop really moved
+    start_trans, start_rot = pose_error(T_true, SE3())
+    assert start_trans > 0.029 and start_rot == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("offset", list(OFFSETS))
+def test_reference_evaluator_recovers_the_same_pose_as_the_device(rt, camera, keyframe,
+                                                                   frame_images, pipelines, offset):
+    pipe = pipelines["dataflow"]
+    _, image = frame_images[offset]
+    frame = frame_pyramid(rt, camera, image)
+    dev = track(pipe, keyframe[1], frame)
+    host = SE3Tracker().track(ReferenceEvaluator.from_device(keyframe[1], frame, pipe.fixed_point), SE3())
+    assert not host.diverged and host.good
+    e = (dev.T.inverse() @ host.T).log()
+    assert np.linalg.norm(e[:3]) < REF_TRANS_TOL_M and np.linalg.norm(e[3:]) < REF_ROT_TOL_RAD, e
+    assert host.good_count == pytest.approx(dev.good_count, rel=1e-3)
+
+
+def test_identity_frame_converges_immediately_with_zero_error(rt, camera, keyframe, pipelines):
+    pyramid, reference = keyframe
+    frame = frame_pyramid(rt, camera, pyramid.host_image(0))  # the keyframe image itself
+    ev = RecordingEvaluator(DeviceEvaluator(pipelines["dataflow"], reference, frame))
+    out = SE3Tracker().track(ev, SE3())
+    assert not out.diverged and out.good
+    trans, rot = pose_error(SE3(), out.T)
+    assert trans < 1e-6 and rot < 1e-5
+    # every level ends after its first outer iteration (no step improves a ~zero error)
+    assert out.iterations == {4: 0, 3: 1, 2: 1, 1: 1}
+    assert max(r.error for _, _, _, r in ev.log) < 1e-2  # grey levels^2: residuals ~0
+    assert out.good_count > 0.95 * reference.level(1).n and out.bad_count == 0
+
+
+# ---------------------------------------------------------------------------------- failure ----
+def test_blank_frame_is_reported_lost_without_raising(rt, camera, keyframe, pipelines):
+    blank = frame_pyramid(rt, camera, np.full((480, 640), 128, np.uint8))
+    out = track(pipelines["dataflow"], keyframe[1], blank)
+    assert out.diverged or not out.good
+    assert np.all(np.isfinite(out.T.matrix()))
+
+
+def test_wildly_wrong_initial_pose_diverges_without_raising(rt, camera, keyframe, frame_images,
+                                                            pipelines):
+    """Turned 90 degrees away: no keyframe point lands in the frame, so level 4 diverges."""
+    _, image = frame_images["generic"]
+    T_init = SE3(so3_exp([0.0, np.pi / 2, 0.0]), [0.0, 0.0, 0.0])
+    out = track(pipelines["dataflow"], keyframe[1], frame_pyramid(rt, camera, image), T_init)
+    assert out.diverged and not out.good
+    assert np.array_equal(out.T.matrix(), T_init.matrix())  # a lost track returns the start pose
+    assert out.good_flags is None
+
+
+# ---------------------------------------------------------------------------- loop control ----
+def test_iterations_respect_the_per_level_limits(rt, camera, keyframe, frame_images, pipelines):
+    _, image = frame_images["generic"]
+    out = track(pipelines["dataflow"], keyframe[1], frame_pyramid(rt, camera, image))
+    assert sorted(out.iterations) == [1, 2, 3, 4]
+    assert out.iterations[4] == 0 and out.evaluations[4] == 1  # level 4: evaluated, never stepped
+    for level, its in out.iterations.items():
+        assert its <= C.MAX_ITS_PER_LEVEL[level]
+        assert out.evaluations[level] >= its + 1  # the level's first evaluation plus one per try
+
+
+def test_custom_iteration_limits_are_enforced(rt, camera, keyframe, frame_images, pipelines):
+    """One outer iteration per level: the 3 cm offset needs more, so each level uses exactly 1."""
+    _, image = frame_images["generic"]
+    settings = TrackerSettings(max_its=(5, 1, 1, 1, 0))
+    out = track(pipelines["dataflow"], keyframe[1], frame_pyramid(rt, camera, image),
+                settings=settings)
+    assert out.iterations == {4: 0, 3: 1, 2: 1, 1: 1}
+
+
+def test_good_and_bad_counts_come_from_the_last_evaluation(rt, camera, keyframe, pipelines):
+    """On the identity frame the last evaluation is a rejected step (its pose is not the result),
+    and still the outcome's counts, usage and per-keypoint flags are that evaluation's."""
+    pyramid, reference = keyframe
+    frame = frame_pyramid(rt, camera, pyramid.host_image(0))
+    ev = RecordingEvaluator(DeviceEvaluator(pipelines["dataflow"], reference, frame))
+    out = SE3Tracker().track(ev, SE3())
+    level, R, t, last = ev.log[-1]
+    assert level == C.SE3_TRACKING_MIN_LEVEL
+    assert not (np.array_equal(R, out.T.R) and np.array_equal(t, out.T.t)), "last step was accepted"
+    assert (out.good_count, out.bad_count, out.n_in) == (last.good, last.bad, last.n_in)
+    assert out.usage == last.usage
+    assert out.good_flags.shape == (reference.level(1).n,)
+    assert np.count_nonzero(out.good_flags) == last.good
