@@ -32,9 +32,8 @@ def _percentiles(ms: list[float]) -> dict:
             "p99": float(np.percentile(a, 99)), "mean": float(a.mean()), "max": float(a.max())}
 
 
-def bench_tracking(args, params: dict) -> dict:
+def bench_tracking(args, rt, params: dict) -> dict:
     from .datasets import open_sequence
-    from .opencl import Runtime
     from .system import DepthSourceSystem
     from .tracker import ReferenceEvaluator, SE3Tracker
 
@@ -42,7 +41,6 @@ def bench_tracking(args, params: dict) -> dict:
     path = args.sequence if args.sequence is not None else default_bench_sequence(n)
     seq = open_sequence(path, calib=args.calib, camera=args.camera, max_frames=args.max_frames or n)
     frames = [seq[i] for i in range(min(n, len(seq)))]
-    rt = Runtime(args.device)
 
     warm = DepthSourceSystem(rt, seq.camera, params)
     for f in frames:

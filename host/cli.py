@@ -79,19 +79,21 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def tracking_params(args) -> dict:
-    """Table defaults <- tuning file (given, or tuning/tracking.json) <- --param overrides."""
+def tracking_params(args, device_name: str) -> dict:
+    """Table defaults <- tuning file <- --param overrides.
+
+    The tuning file is ``--tuning FILE`` if given, else the project file in tuning/ whose device
+    matches the device in use (none: the table defaults)."""
     from . import TUNING_DIR
-    from .params import load_tuning, parse_overrides
+    from .params import find_tuning, load_tuning, parse_overrides
     from .tracking.params import TRACKING_PARAMS
 
     values = TRACKING_PARAMS.defaults()
     tuning = getattr(args, "tuning", None)
-    default_file = TUNING_DIR / "tracking.json"
+    if tuning is None and TUNING_DIR.is_dir():
+        tuning = find_tuning(TRACKING_PARAMS, TUNING_DIR, device_name)
     if tuning is not None:
         values = load_tuning(tuning, TRACKING_PARAMS)
-    elif default_file.is_file():
-        values = load_tuning(default_file, TRACKING_PARAMS)
     values.update(parse_overrides(getattr(args, "param", []), TRACKING_PARAMS))
     return TRACKING_PARAMS.resolve(values, source="parameters")
 
@@ -104,7 +106,7 @@ def _open(args):
 
 
 def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
-    from .opencl import Runtime
+    from .opencl import default_runtime
     from .progress import Progress
     from .system import DepthSourceSystem, write_outputs
 
@@ -116,8 +118,8 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
         raise InputError(f"{args.sequence}: the sequence has no frames")
     if getattr(seq, "has_groundtruth", False):
         seq.groundtruth()  # parse groundtruth.txt now: a malformed line fails before tracking
-    params = tracking_params(args)
-    rt = Runtime(args.device)
+    rt = default_runtime(args.device)
+    params = tracking_params(args, rt.name)
     system = DepthSourceSystem(rt, seq.camera, params)
     quiet = args.quiet if quiet is None else quiet
     bar = Progress(len(seq), "tracking", enabled=not quiet)
@@ -174,8 +176,10 @@ def cmd_synth(args) -> int:
 
 def cmd_bench(args) -> int:
     from .bench import bench_tracking
+    from .opencl import default_runtime
 
-    result = bench_tracking(args, tracking_params(args))
+    rt = default_runtime(args.device)
+    result = bench_tracking(args, rt, tracking_params(args, rt.name))
     if args.json:
         print(json.dumps(result))
     else:

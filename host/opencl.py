@@ -4,7 +4,8 @@ Device choice, in order of precedence:
 
 1. ``--device SPEC`` on the command line (or ``Runtime(device=SPEC)``);
 2. the ``PYOPENCL_CTX`` environment variable (pyopencl's convention);
-3. the first PoCL CPU device, else the first device of the first platform.
+3. the device named by a tuning file of the project (``tuning/*.json``: the design point measured
+   as best on this kind of machine), else the first PoCL CPU device, else the first device.
 
 ``SPEC`` is ``P`` or ``P:D`` (platform and device indices, as ``lsdflow devices`` lists them, and
 as ``PYOPENCL_CTX`` takes them) or a case-insensitive substring of ``"<platform> / <device>"``,
@@ -25,7 +26,13 @@ from pathlib import Path
 from typing import Mapping
 
 import numpy as np
-import pyopencl as cl
+
+# PoCL has two CPU drivers: "pthread" (all cores; a command costs ~0.1-0.2 ms of thread hand-off
+# here) and "basic" (one core, runs in the calling thread, ~5 us per command). Expose both unless
+# the user chose; this must happen before pyopencl first lists the platforms.
+os.environ.setdefault("POCL_DEVICES", "pthread basic")
+
+import pyopencl as cl  # noqa: E402
 
 from . import KERNEL_DIR
 from .errors import DeviceError
@@ -84,8 +91,11 @@ def _resolve(spec: str, infos: list[DeviceInfo]) -> DeviceInfo:
     raise DeviceError(f"unknown OpenCL device {spec!r}; available devices:\n  {listing}")
 
 
-def select_device(spec: str | None = None) -> cl.Device:
-    """Return the device named by ``spec``, ``PYOPENCL_CTX`` or the default (see module doc)."""
+def select_device(spec: str | None = None, prefer: tuple[str, ...] = ()) -> cl.Device:
+    """Return the device named by ``spec``, ``PYOPENCL_CTX`` or the default (see module doc).
+
+    ``prefer``: device-name substrings tried in order when neither ``spec`` nor PYOPENCL_CTX is set.
+    """
     infos = list_devices()
     if not infos:
         raise DeviceError(
@@ -94,7 +104,9 @@ def select_device(spec: str | None = None) -> cl.Device:
     if spec is None:
         spec = os.environ.get("PYOPENCL_CTX") or None
     if spec is None:
-        chosen = next((i for i in infos if "portable computing language" in i.platform.lower()), infos[0])
+        named = (i for p in prefer for i in infos if p and p.lower() in f"{i.platform} / {i.device}".lower())
+        pocl = (i for i in infos if "portable computing language" in i.platform.lower())
+        chosen = next(named, None) or next(pocl, infos[0])
     else:
         chosen = _resolve(spec, infos)
     return cl.get_platforms()[chosen.platform_index].get_devices()[chosen.device_index]
@@ -117,13 +129,14 @@ class Runtime:
     """An OpenCL context and in-order queue on one device, plus a program cache."""
 
     device_spec: str | None = None
+    prefer: tuple[str, ...] = ()
     device: cl.Device = field(init=False)
     context: cl.Context = field(init=False)
     queue: cl.CommandQueue = field(init=False)
     _programs: dict = field(init=False, default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.device = select_device(self.device_spec)
+        self.device = select_device(self.device_spec, self.prefer)
         self.context = cl.Context([self.device])
         self.queue = cl.CommandQueue(self.context)
 
@@ -153,3 +166,13 @@ class Runtime:
 
 def kernel_path(source_file: str) -> Path:
     return KERNEL_DIR / source_file
+
+
+def default_runtime(device_spec: str | None = None) -> Runtime:
+    """A Runtime on ``device_spec``, else on the device a project tuning file names (see above)."""
+    from . import TUNING_DIR
+    from .params import tuning_files
+    from .tracking.params import TRACKING_PARAMS
+
+    prefer = tuple(dev for _, dev in tuning_files(TRACKING_PARAMS, TUNING_DIR)) if TUNING_DIR.is_dir() else ()
+    return Runtime(device_spec, prefer)

@@ -150,6 +150,29 @@ def load_tuning(path: str | Path, table: ParamTable) -> dict:
     return table.resolve(params, source=str(path))
 
 
+def tuning_files(table: ParamTable, folder: Path) -> list[tuple[Path, str]]:
+    """(file, device) of every tuning file for ``table``'s pipeline in ``folder``, sorted by name."""
+    out = []
+    for f in sorted(Path(folder).glob("*.json")):
+        try:
+            data = json.loads(f.read_text())
+        except json.JSONDecodeError as exc:
+            raise ParamError(f"{f}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+        if isinstance(data, dict) and data.get("format") == TUNING_FORMAT and \
+                data.get("pipeline") == table.pipeline:
+            out.append((f, str(data.get("device", ""))))
+    return out
+
+
+def find_tuning(table: ParamTable, folder: Path, device_name: str) -> Path | None:
+    """The first tuning file in ``folder`` whose ``device`` is contained in ``device_name``
+    (case-insensitive), e.g. "Portable Computing Language / basic" matches the basic PoCL driver."""
+    for f, dev in tuning_files(table, folder):
+        if dev and dev.lower() in device_name.lower():
+            return f
+    return None
+
+
 def save_tuning(path: str | Path, table: ParamTable, values: Mapping[str, Any], device: str,
                 measured: Mapping[str, float] | None = None) -> None:
     values = table.resolve(values, source="save_tuning")
