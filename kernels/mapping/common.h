@@ -1,0 +1,146 @@
+/* kernels/mapping/common.h -- codes, row bands and small helpers shared by the mapping stages.
+ *
+ * Mirrored in host/mapping/codes.py (a test checks that they agree).
+ */
+#ifndef LSD_MAPPING_COMMON_H
+#define LSD_MAPPING_COMMON_H
+
+#include "mapping/types.h"
+#include "common/channels.h"
+#include "common/lsd_constants.h"
+
+/* --- dispatch decision of the keypoint check (facts 7.2, 7.3) ---------------------------- */
+#define MAP_ACT_PASS 0            /* outside the observed area, or observation off */
+#define MAP_ACT_INVALIDATE 1      /* valid, but maxGrad < minUseGrad: drop the hypothesis */
+#define MAP_ACT_SKIP_GRAD 2       /* no hypothesis and maxGrad < minUseGrad */
+#define MAP_ACT_SKIP_BLACKLIST 3  /* blacklisted < MIN_BLACKLIST */
+#define MAP_ACT_SKIP_GOOD 4       /* update not due: (int)nextStereoFrameMinID > reference id */
+#define MAP_ACT_SKIP_TRACKING 5   /* the reference frame's refPixelWasGood is false here */
+#define MAP_ACT_CREATE 6
+#define MAP_ACT_UPDATE 7
+
+/* --- stereo codes (facts 7.5; >= 0 is success) ---------------------------------------- */
+#define MAP_CODE_OK 0
+#define MAP_CODE_OOB (-1)         /* out of bounds / geometry */
+#define MAP_CODE_FAILED (-2)      /* ambiguous */
+#define MAP_CODE_NOT_FOUND (-3)   /* error too large */
+#define MAP_CODE_ARITH (-4)       /* NaN / inf */
+#define MAP_CODE_EPL (-5)         /* makeAndCheckEPL rejected the pixel (no state change) */
+#define MAP_CODE_NONE (-6)        /* no stereo attempted (action is not create / update) */
+#define MAP_CODE_SCAN 1           /* only between epipolar and depth: a job is in the fast part */
+
+/* --- op-code written into the record: low 5 bits the observation outcome, high bits flags -- */
+#define MAP_OP_NONE 0
+#define MAP_OP_INVALIDATED 1      /* MAP_ACT_INVALIDATE */
+#define MAP_OP_SKIP_GRAD 2
+#define MAP_OP_SKIP_BLACKLIST 3
+#define MAP_OP_SKIP_GOOD 4
+#define MAP_OP_SKIP_TRACKING 5
+#define MAP_OP_CREATE_EPL 6       /* create attempted, epipolar line rejected */
+#define MAP_OP_UPDATE_EPL 7       /* update attempted, epipolar line rejected */
+#define MAP_OP_CREATED 8
+#define MAP_OP_CREATE_OOB 9       /* create failed with -1 */
+#define MAP_OP_CREATE_FAILED 10   /* -2 (blacklisted -= 1) */
+#define MAP_OP_CREATE_NOT_FOUND 11 /* -3 (blacklisted -= 1) */
+#define MAP_OP_CREATE_ARITH 12    /* -4 */
+#define MAP_OP_CREATE_VAR 13      /* success but variance > MAX_VAR */
+#define MAP_OP_UPDATED 14         /* EKF fusion */
+#define MAP_OP_UPDATE_OOB 15      /* -1: nothing changes */
+#define MAP_OP_UPDATE_FAILED 16   /* -2: validity -= 5, variance *= 1.1, maybe removed */
+#define MAP_OP_UPDATE_NOT_FOUND 17 /* -3 */
+#define MAP_OP_UPDATE_ARITH 18    /* -4 */
+#define MAP_OP_UPDATE_INCONSISTENT 19 /* variance *= 1.1, maybe removed */
+#define MAP_OP_OUTCOMES 20        /* number of outcome codes */
+#define MAP_OP_OUTCOME_MASK 31
+#define MAP_OP_FILLED 32          /* hole filled in this update */
+#define MAP_OP_REG_REMOVED 64     /* removed by regularisation (validity sum < 24) */
+#define MAP_OP_OCCLUDED 128       /* removed as occluded (regularisation with occlusion removal) */
+
+/* --- statistics written by the pack stage, per compute unit (MAP_STATS ints) ------------ */
+#define MAP_STAT_OUTCOME 0                          /* [0, 20): pixels per outcome code */
+#define MAP_STAT_FILLED (MAP_OP_OUTCOMES)           /* 20 */
+#define MAP_STAT_REG_REMOVED (MAP_OP_OUTCOMES + 1)  /* 21 */
+#define MAP_STAT_OCCLUDED (MAP_OP_OUTCOMES + 2)     /* 22 */
+#define MAP_STAT_VALID (MAP_OP_OUTCOMES + 3)        /* 23: valid pixels after the update */
+#define MAP_STAT_DEPTH_SET (MAP_OP_OUTCOMES + 4)    /* 24: pixels written to the tracking depth */
+#define MAP_STAT_STEPS (MAP_OP_OUTCOMES + 5)        /* 25: histogram of scan steps, 0..MAX_STEPS */
+#define MAP_STATS (MAP_STAT_STEPS + MAP_MAX_STEPS + 1)
+/* float sums, per compute unit (MAP_FSTATS floats) */
+#define MAP_FSTAT_SIDEPTH_VALID 0  /* sum of smoothed idepth over valid pixels (normalisation) */
+#define MAP_FSTAT_SIDEPTH_SET 1    /* sum of the written tracking idepth (meanIdepth) */
+#define MAP_FSTATS 2
+
+/* --- row bands ----------------------------------------------------------------------------
+ * Compute unit c produces output rows [o0, o1) = bands[2c], bands[2c+1]. Each of the three
+ * 5x5 windows (keypoint check, fill holes, regularise) consumes two rows more on each side than
+ * it produces, so a stage at depth k (0: unpack and check input, 1: check output and all
+ * per-pixel stages, 2: fill output, 3: regularise output and pack) works on rows
+ * [max(0, o0 - 2 (3 - k)), min(h, o1 + 2 (3 - k))). Bands start at 0 or at row >= 6. */
+static inline void map_rows(__global const int *restrict bands, const int depth, const int height,
+                            int *r0, int *r1)
+{
+    const int o0 = bands[2 * LSD_CU_ID];
+    const int o1 = bands[2 * LSD_CU_ID + 1];
+    const int halo = 2 * (3 - depth);
+    *r0 = max(0, o0 - halo);
+    *r1 = min(height, o1 + halo);
+}
+
+/* UNZERO (facts 1.5): push a value away from 0 to at least +-1e-10, keeping its sign. */
+static inline float map_unzero(const float v)
+{
+    return v < 0.0f ? (v > -LSD_DIVISION_EPS ? -LSD_DIVISION_EPS : v)
+                    : (v < LSD_DIVISION_EPS ? LSD_DIVISION_EPS : v);
+}
+static inline vfloat map_unzero_v(const vfloat v)
+{
+    const vfloat eps = (vfloat)LSD_DIVISION_EPS;
+    return select(select(v, eps, v < eps), select(v, -eps, v > -eps), v < 0.0f);
+}
+
+/* Bilinear interpolation as LSD-SLAM does it (x, y >= 0; (x, y) and (x + 1, y + 1) in the image):
+ * ix = (int)x, dx = x - ix, and the four-term weighted sum in this order. */
+static inline float map_interp(__global const float *restrict img, const int width, const float x,
+                               const float y)
+{
+    const int ix = (int)x;
+    const int iy = (int)y;
+    const float dx = x - (float)ix;
+    const float dy = y - (float)iy;
+    const float dxdy = dx * dy;
+    __global const float *bp = img + (size_t)iy * width + ix;
+    return dxdy * bp[1 + width] + (dy - dxdy) * bp[width] + (dx - dxdy) * bp[1] +
+           (1.0f - dx - dy + dxdy) * bp[0];
+}
+
+/* The random-access caches (keyframe image for the keyframe samples, reference frame for the
+ * scan): float pixels, or Q8.8 with fixed-point interpolation. map_interp_cache and the fast
+ * part's fetch + subpixel pair compute the same value for the same position:
+ *   float: the LSD-SLAM formula above;
+ *   fixed: ax = (int)(dx * 256), ay = (int)(dy * 256) (truncation), an exact integer horizontal
+ *          pass h0 = (256 - ax) p00 + ax p01, h1 = (256 - ax) p10 + ax p11 (Q8.16, < 2^24), then
+ *          ((float)(256 - ay) * (float)h0 + (float)ay * (float)h1) * 2^-24. */
+#if MAP_FIXED_POINT
+typedef ushort map_cache_t;
+#else
+typedef float map_cache_t;
+#endif
+
+static inline float map_interp_cache(__global const map_cache_t *restrict img, const int width,
+                                     const float x, const float y)
+{
+#if MAP_FIXED_POINT
+    const int ix = (int)x;
+    const int iy = (int)y;
+    const int ax = (int)((x - (float)ix) * 256.0f);
+    const int ay = (int)((y - (float)iy) * 256.0f);
+    __global const ushort *bp = img + (size_t)iy * width + ix;
+    const int h0 = (256 - ax) * (int)bp[0] + ax * (int)bp[1];
+    const int h1 = (256 - ax) * (int)bp[width] + ax * (int)bp[width + 1];
+    return ((float)(256 - ay) * (float)h0 + (float)ay * (float)h1) * (1.0f / 16777216.0f);
+#else
+    return map_interp(img, width, x, y);
+#endif
+}
+
+#endif /* LSD_MAPPING_COMMON_H */
