@@ -1,0 +1,208 @@
+/* kernels/mapping/check.cl -- mapping stage 3.2: keypoint and gradient check (window 0 -> 1).
+ *
+ * A 5x5 window slides over the keyframe, fed by row buffers in __local memory. For each output
+ * pixel (x, y) it computes
+ *   maxgrad  the 3x3 maximum of mag = sqrt(gxh^2 + gyh^2), gxh = 0.5 (I(x+1,y) - I(x-1,y)),
+ *            gyh = 0.5 (I(x,y+1) - I(x,y-1)) (exactly kernels/pyramid/image.cl's pyramid_gradient
+ *            and pyramid_max_gradient: mag is 0 on the one-pixel border, maxgrad is 0 there, the
+ *            maximum is an fmax chain from 0 in the order dy = -1..1 outer, dx = -1..1 inner);
+ *   gx, gy   the raw central differences I(x+1,y) - I(x-1,y), I(x,y+1) - I(x,y-1) (0 on the border);
+ *   action   the dispatch decision (facts 7.2, 7.3), the first that applies of
+ *            PASS (observation off, or x < 3, x >= w-3, y < 3, y >= h-3), INVALIDATE (valid and
+ *            maxgrad < MIN_USE_GRAD), SKIP_GRAD (maxgrad < MIN_USE_GRAD), SKIP_BLACKLIST
+ *            (blacklisted < MIN_BLACKLIST), SKIP_GOOD (valid, not re-activated and
+ *            (int)next_stereo - (int)ref_id >= 1, C truncation), SKIP_TRACKING (use_tracking_flags
+ *            and tracking_flags[(x >> 1) + (w >> 1) (y >> 1)] == 0), else UPDATE if valid, CREATE.
+ * The hypothesis passes through unchanged.
+ *
+ * Row bookkeeping (design section 1): the stage consumes rows [a, b) = map_rows(bands, 0) and
+ * emits rows [a', b') = map_rows(bands, 1). After the last block of input row r has been pushed,
+ * output row r - 2 is emitted if it lies in [a', b'); after the last input row, if b == height,
+ * rows b - 2 and b - 1 follow (map_check_due gives the rows due after each input row).
+ *
+ * Window-stage API (the fused kernel calls these; the state lives in __local memory):
+ *   map_check_init(__local map_check_state *s, u)      once, before the first push
+ *   map_check_push(s, row, bx, in)                     every input block, row-major
+ *   map_check_emit(s, row, bx, u, tracking_flags, &out) every block of each row due
+ *   map_check_due(r, r1, height, e0, e1, &first, &last) rows due after input row r
+ * push stores the intensity of block (row, bx), keeps its hypothesis until the row is emitted,
+ * and computes mag of row - 1 under the block (it needs rows row - 2 .. row, all present once
+ * block bx of row has arrived). emit reads mag rows row - 1 .. row + 1 and intensity rows
+ * row - 1 .. row + 1, so a row may be emitted as soon as the input row two below it is complete.
+ * Rows outside the image, and buffer slots that hold no row yet, only ever reach results through
+ * positions the border rule forces to 0.
+ *
+ * Channels  : ch_unpack_to_check   (map_unpacked) in,  rows [a, b) row-major, width / MAP_UNROLL
+ *                                                       blocks per row
+ *             ch_check_to_epipolar (map_checked)  out, rows [a', b') row-major
+ * Arguments : u (map_update: width, height, observe, ref_id, reactivated, use_tracking_flags),
+ *             bands (2 ints per compute unit), tracking_flags ((w >> 1) x (h >> 1) uchar, read
+ *             only when u.use_tracking_flags and only for pixels that are not PASS)
+ * Parameters: MAP_UNROLL, MAP_CU, MAP_MAX_WIDTH (row-buffer length)
+ */
+#include "mapping/channels.h"
+#include "mapping/common.h"
+
+/* one lane of padding each side of a buffered row: the window reads x - 1 .. x + 1 */
+#define MAP_CHECK_PAD 1
+#define MAP_CHECK_ROW (MAP_MAX_WIDTH + 2 * MAP_CHECK_PAD)
+/* ring sizes: intensity rows row - 3 .. row (emit reads row - 3 .. row - 1 after a push of row,
+ * the mag of row - 1 needs row - 2 .. row); mag rows row - 3 .. row - 1; hypotheses of the rows
+ * still to be emitted, row - 2 .. row */
+#define MAP_CHECK_IROWS 4
+#define MAP_CHECK_MROWS 3
+#define MAP_CHECK_HROWS 3
+
+typedef struct {
+    map_hyp hyp[MAP_CHECK_HROWS][MAP_MAX_WIDTH / MAP_UNROLL];
+    float intensity[MAP_CHECK_IROWS][MAP_CHECK_ROW]; /* pixel x at [x + MAP_CHECK_PAD] */
+    float mag[MAP_CHECK_MROWS][MAP_CHECK_ROW];       /* 0 on the border columns and in the pads */
+    int width, height;
+} map_check_state;
+
+/* pixel x of lane l, for the block starting at x0 */
+static inline vint map_check_lane_x(const int x0)
+{
+    int xs[LSD_VEC];
+    VLANE_LOOP(l) xs[l] = x0 + l;
+    return VLOAD(xs);
+}
+
+static inline void map_check_init(__local map_check_state *s, const map_update u)
+{
+    s->width = u.width;
+    s->height = u.height;
+    for (int r = 0; r < MAP_CHECK_IROWS; ++r)
+        for (int i = 0; i < MAP_CHECK_ROW; ++i) s->intensity[r][i] = 0.0f;
+    for (int r = 0; r < MAP_CHECK_MROWS; ++r)
+        for (int i = 0; i < MAP_CHECK_ROW; ++i) s->mag[r][i] = 0.0f;
+}
+
+static inline void map_check_push(__local map_check_state *s, const int row, const int bx,
+                                  const map_unpacked in)
+{
+    const int w = s->width;
+    const int h = s->height;
+    const int x0 = bx * MAP_UNROLL;
+    s->hyp[row % MAP_CHECK_HROWS][bx] = in.h;
+    __local float *cur = s->intensity[row % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
+    VSTORE(in.intensity, cur);
+    /* mag of row - 1 under this block (rows row - 2 .. row; row + 2 mod 4 == row - 2) */
+    const int my = row - 1;
+    __local const float *mid = s->intensity[(row + 3) % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
+    __local const float *up = s->intensity[(row + 2) % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
+    const vfloat gxh = 0.5f * (VLOAD(mid + 1) - VLOAD(mid - 1));
+    const vfloat gyh = 0.5f * (in.intensity - VLOAD(up));
+    const vfloat mag = sqrt(gxh * gxh + gyh * gyh);
+    const vint x = map_check_lane_x(x0);
+    const vint border = (x < 1) | (x > (vint)(w - 2)) | ((vint)my < 1) | ((vint)my > (vint)(h - 2));
+    VSTORE(select(mag, (vfloat)0.0f, border),
+           s->mag[(row + 2) % MAP_CHECK_MROWS] + MAP_CHECK_PAD + x0);
+}
+
+static inline void map_check_emit(__local map_check_state *s, const int row, const int bx,
+                                  const map_update u,
+                                  __global const uchar *restrict tracking_flags, map_checked *out)
+{
+    const int w = u.width;
+    const int h = u.height;
+    const int x0 = bx * MAP_UNROLL;
+    const vint x = map_check_lane_x(x0);
+    const vint yv = (vint)row;
+    const vint border = (x < 1) | (x > (vint)(w - 2)) | (yv < 1) | (yv > (vint)(h - 2));
+
+    /* maxgrad: 3x3 fmax chain over mag, rows outside 1 .. h-2 counting as 0 */
+    vfloat m = (vfloat)0.0f;
+    for (int dy = -1; dy <= 1; ++dy) {
+        const int yy = row + dy;
+        const vint row_out = ((vint)yy < 1) | ((vint)yy > (vint)(h - 2));
+        __local const float *mr =
+            s->mag[(yy + MAP_CHECK_MROWS) % MAP_CHECK_MROWS] + MAP_CHECK_PAD + x0;
+        for (int dx = -1; dx <= 1; ++dx)
+            m = fmax(m, select(VLOAD(mr + dx), (vfloat)0.0f, row_out));
+    }
+    /* raw central differences */
+    __local const float *mid = s->intensity[row % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
+    __local const float *up =
+        s->intensity[(row + MAP_CHECK_IROWS - 1) % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
+    __local const float *down = s->intensity[(row + 1) % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
+    const vfloat gx = VLOAD(mid + 1) - VLOAD(mid - 1);
+    const vfloat gy = VLOAD(down) - VLOAD(up);
+
+    const map_hyp hy = s->hyp[row % MAP_CHECK_HROWS][bx];
+    out->h = hy;
+    out->maxgrad = select(m, (vfloat)0.0f, border);
+    out->gx = select(gx, (vfloat)0.0f, border);
+    out->gy = select(gy, (vfloat)0.0f, border);
+
+    /* dispatch, lowest priority first, each rule overriding the ones below it */
+    const vint pass = ((vint)u.observe == 0) | (x < 3) | (x >= (vint)(w - 3)) | (yv < 3) |
+                      (yv >= (vint)(h - 3));
+    int tf[LSD_VEC];
+    int pass_l[LSD_VEC];
+    VSTORE(VMASK01(pass), pass_l);
+    VLANE_LOOP(l) {
+        tf[l] = 1;
+        if (u.use_tracking_flags && !pass_l[l])
+            tf[l] = (int)tracking_flags[((x0 + l) >> 1) + (w >> 1) * (row >> 1)];
+    }
+    const vint valid = hy.valid != 0;
+    const vint low_grad = out->maxgrad < LSD_MIN_USE_GRAD;
+    const vint due = (VCONVERT(int, hy.next_stereo) - (vint)(int)u.ref_id) >= 1;
+    vint act = select((vint)MAP_ACT_CREATE, (vint)MAP_ACT_UPDATE, valid);
+    act = select(act, (vint)MAP_ACT_SKIP_TRACKING,
+                 ((vint)u.use_tracking_flags != 0) & (VLOAD(tf) == 0));
+    act = select(act, (vint)MAP_ACT_SKIP_GOOD, valid & ((vint)u.reactivated == 0) & due);
+    act = select(act, (vint)MAP_ACT_SKIP_BLACKLIST, hy.blacklisted < LSD_MIN_BLACKLIST);
+    act = select(act, (vint)MAP_ACT_SKIP_GRAD, low_grad);
+    act = select(act, (vint)MAP_ACT_INVALIDATE, valid & low_grad);
+    act = select(act, (vint)MAP_ACT_PASS, pass);
+    out->action = act;
+}
+
+/* Output rows due after input row r of [r0, r1): [*first, *last] (empty when first > last),
+ * clipped to the output rows [e0, e1). */
+static inline void map_check_due(const int r, const int r1, const int height, const int e0,
+                                 const int e1, int *first, int *last)
+{
+    const int hi = (r == r1 - 1 && r1 == height) ? r : r - 2;
+    *first = max(r - 2, e0);
+    *last = min(hi, e1 - 1);
+}
+
+#ifndef LSD_FUNCTIONS_ONLY
+STAGE_KERNEL void map_check(const map_update u, __global const int *restrict bands,
+                            __global const uchar *restrict tracking_flags
+                            CH_IN(ch_unpack_to_check, map_unpacked)
+                            CH_OUT(ch_check_to_epipolar, map_checked))
+{
+    __local map_check_state st;
+    CH_OPEN(ch_unpack_to_check);
+    CH_OPEN(ch_check_to_epipolar);
+    int r0, r1, e0, e1;
+    map_rows(bands, 0, u.height, &r0, &r1);
+    map_rows(bands, 1, u.height, &e0, &e1);
+    const int nbx = u.width / MAP_UNROLL;
+    map_check_init(&st, u);
+    for (int r = r0; r < r1; ++r) {
+        PIPELINE_LOOP
+        for (int bx = 0; bx < nbx; ++bx) {
+            map_unpacked in;
+            CH_READ(ch_unpack_to_check, in);
+            map_check_push(&st, r, bx, in);
+        }
+        int first, last;
+        map_check_due(r, r1, u.height, e0, e1, &first, &last);
+        for (int e = first; e <= last; ++e) {
+            PIPELINE_LOOP
+            for (int bx = 0; bx < nbx; ++bx) {
+                map_checked out;
+                map_check_emit(&st, e, bx, u, tracking_flags, &out);
+                CH_WRITE(ch_check_to_epipolar, out);
+            }
+        }
+    }
+    CH_CLOSE_READ(ch_unpack_to_check);
+    CH_CLOSE_WRITE(ch_check_to_epipolar);
+}
+#endif

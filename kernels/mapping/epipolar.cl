@@ -1,0 +1,334 @@
+/* kernels/mapping/epipolar.cl -- mapping stage 3.3: epipolar line and 5-point unit (depth 1).
+ *
+ * For every pixel whose action is CREATE or UPDATE (facts 7.4, 7.5 steps 1-6), in float32 and in
+ * this order (design section 3.3; FP_CONTRACT is off, host/reference/mapping/epipolar.py mirrors
+ * every operation):
+ *   1. makeAndCheckEPL: the epipolar direction e from the reference camera centre c = (c0, c1, c2);
+ *      NaN, |e|^2 < 1, (g.e)^2 / |e|^2 < 4 or that over |g|^2 < 0.09 (g = raw gx, gy)
+ *      -> CODE_EPL; e normalised to 1 px.
+ *   2. the inverse-depth interval: CREATE [0, 1, 20]; UPDATE sidepth -+ 2 sqrt(svar) clamped to
+ *      [0, 20], prior sidepth.
+ *   3. pInf = K R K^-1 (x, y, 1), lambda = (pInf_2 / prior + kt_2) prior.
+ *   4. the keyframe samples x +- 2 e lambda inside (0, w-2) x (0, h-2) and 0.7 < lambda < 1.4,
+ *      else CODE_OOB.
+ *   5. keyframe samples K_-2 .. K_+2 at (x, y) + k lambda e through map_interp_cache.
+ *   6. near end pClose (max idepth, moved in front of the camera if behind), far end pFar (min
+ *      idepth): pFar behind or max < min -> CODE_OOB; NaN -> CODE_ARITH.
+ *   7. L = |pClose - pFar| (not > 0 or inf -> CODE_ARITH), cropped to 30 px, unit step, one step
+ *      of extension at each end, padded to 3 px when shorter.
+ *   8. pFar inside [7, w-7] x [7, h-7] or CODE_OOB; pClose slid back onto that box (x, then y)
+ *      when outside, and then still outside or shorter than 8 px -> CODE_OOB.
+ *   9. n: scan steps i = 0, 1, ... at pFar + (float)i * inc while inc has not passed pClose (step 0
+ *      always); more than MAP_MAX_STEPS -> CODE_ARITH.
+ *  10. grad_along = sum of the squared differences of the K samples / lambda^2.
+ * A pixel that passes everything gets code CODE_SCAN and one map_job {pFar, inc, K, n}.
+ * Other actions get CODE_NONE. Lanes that do not scan carry zeros in every field computed here
+ * (epx, epy, lambda, epl_length, sx, sy, grad_along).
+ *
+ * Channels  : ch_check_to_epipolar    (map_checked) in,  rows [r0, r1) = map_rows(bands, 1),
+ *                                                        row-major blocks
+ *             ch_epipolar_to_generate (map_job)     out, one job per CODE_SCAN pixel, in pixel
+ *                                                        order (blocks in order, lanes in order),
+ *                                                        then one end job (all zeros, n == 0)
+ *             ch_epipolar_to_depth    (map_epl)     out, one block per input block, same order
+ * Arguments : u (map_update), bands (2 ints per compute unit), kf_cache (keyframe level-0 image
+ *             as map_cache_t: float, or Q8.8 ushort when MAP_FIXED_POINT)
+ * Parameters: MAP_UNROLL, MAP_CU, MAP_FIXED_POINT
+ *
+ * Function API (the fused kernel): map_epipolar_block(c, row, bx, u, kf_cache, &e, jobs) fills
+ * the map_epl block and jobs[l] for lane l (n == 0: no job for that lane, all fields 0);
+ * map_epipolar_end_job() is the end marker.
+ */
+#include "mapping/channels.h"
+#include "mapping/common.h"
+
+/* pixel x of lane l, for the block starting at x0 */
+static inline vint map_epl_lane_x(const int x0)
+{
+    int xs[LSD_VEC];
+    VLANE_LOOP(l) xs[l] = x0 + l;
+    return VLOAD(xs);
+}
+
+/* The lanes still pending where `cond` holds fail with `failure` and stop pending. */
+static inline void map_epl_fail(vint *code, vint *pending, const vint cond, const int failure)
+{
+    const vint f = *pending & cond;
+    *code = select(*code, (vint)failure, f);
+    *pending = select(*pending, (vint)0, f);
+}
+
+/* mask: (x, y) is not strictly inside the sampling box (lo, hx) x (lo, hy) */
+static inline vint map_epl_outside(const vfloat x, const vfloat y, const float lo, const float hx,
+                                   const float hy)
+{
+    return (x <= lo) | (x >= hx) | (y <= lo) | (y >= hy);
+}
+
+/* 1 if any lane of a mask is set (a one-lane mask is 0/1, whose sign bit any() would miss) */
+static inline int map_epl_any(const vint m)
+{
+#if LSD_VEC == 1
+    return m != 0;
+#else
+    return any(m);
+#endif
+}
+
+static inline map_job map_epipolar_end_job(void)
+{
+    map_job j;
+    j.px = 0.0f;
+    j.py = 0.0f;
+    j.sx = 0.0f;
+    j.sy = 0.0f;
+    for (int m = 0; m < 5; ++m) j.k[m] = 0.0f;
+    j.n = 0;
+    return j;
+}
+
+static inline void map_epipolar_block(const map_checked c, const int row, const int bx,
+                                      const map_update u,
+                                      __global const map_cache_t *restrict kf_cache, map_epl *e,
+                                      map_job jobs[LSD_VEC])
+{
+    const int x0 = bx * MAP_UNROLL;
+    const vfloat xf = VCONVERT(float, map_epl_lane_x(x0));
+    const vfloat yf = (vfloat)(float)row;
+    vint pending = (c.action == MAP_ACT_CREATE) | (c.action == MAP_ACT_UPDATE);
+    vint code = select((vint)MAP_CODE_NONE, (vint)MAP_CODE_SCAN, pending);
+
+    /* 1. makeAndCheckEPL */
+    vfloat epx = -u.fx * u.c0 + u.c2 * (xf - u.cx);
+    vfloat epy = -u.fy * u.c1 + u.c2 * (yf - u.cy);
+    map_epl_fail(&code, &pending, isnan(epx + epy), MAP_CODE_EPL);
+    const vfloat lsq = epx * epx + epy * epy;
+    map_epl_fail(&code, &pending, lsq < LSD_MIN_EPL_LENGTH_SQUARED, MAP_CODE_EPL);
+    vfloat g = c.gx * epx + c.gy * epy;
+    g = g * g / lsq;
+    map_epl_fail(&code, &pending, g < LSD_MIN_EPL_GRAD_SQUARED, MAP_CODE_EPL);
+    map_epl_fail(&code, &pending, g / (c.gx * c.gx + c.gy * c.gy) < LSD_MIN_EPL_ANGLE_SQUARED,
+                 MAP_CODE_EPL);
+    const vfloat fac = LSD_GRADIENT_SAMPLE_DIST / sqrt(lsq);
+    epx = epx * fac;
+    epy = epy * fac;
+
+    /* 2. inverse-depth interval */
+    const vint create = c.action == MAP_ACT_CREATE;
+    const vfloat sv = sqrt(c.h.svar);
+    vfloat mn = c.h.sidepth - sv * LSD_STEREO_EPL_VAR_FAC;
+    vfloat mx = c.h.sidepth + sv * LSD_STEREO_EPL_VAR_FAC;
+    mn = select(mn, (vfloat)0.0f, mn < 0.0f);
+    mx = select(mx, (vfloat)20.0f, mx > 20.0f);
+    mn = select(mn, (vfloat)0.0f, create);
+    mx = select(mx, (vfloat)20.0f, create);
+    const vfloat prior = select(c.h.sidepth, (vfloat)1.0f, create);
+
+    /* 3. point at infinity and rescale factor */
+    const vfloat q0 = u.fxi * xf + u.cxi;
+    const vfloat q1 = u.fyi * yf + u.cyi;
+    const vfloat pinf0 = (u.kr00 * q0 + u.kr01 * q1) + u.kr02 * 1.0f;
+    const vfloat pinf1 = (u.kr10 * q0 + u.kr11 * q1) + u.kr12 * 1.0f;
+    const vfloat pinf2 = (u.kr20 * q0 + u.kr21 * q1) + u.kr22 * 1.0f;
+    const vfloat lambda = (pinf2 / prior + u.kt2) * prior;
+
+    /* 4. keyframe sample points in bounds, rescale factor in range */
+    const vfloat ex2 = 2.0f * epx;
+    const vfloat ey2 = 2.0f * epy;
+    const vfloat first_x = xf - ex2 * lambda;
+    const vfloat first_y = yf - ey2 * lambda;
+    const vfloat last_x = xf + ex2 * lambda;
+    const vfloat last_y = yf + ey2 * lambda;
+    const float wb = (float)(u.width - 2);
+    const float hb = (float)(u.height - 2);
+    map_epl_fail(&code, &pending,
+                 (first_x <= 0.0f) | (first_x >= wb) | (first_y <= 0.0f) | (first_y >= hb) |
+                     (last_x <= 0.0f) | (last_x >= wb) | (last_y <= 0.0f) | (last_y >= hb),
+                 MAP_CODE_OOB);
+    map_epl_fail(&code, &pending, !((lambda > 0.7f) & (lambda < 1.4f)), MAP_CODE_OOB);
+
+    /* 5. the five keyframe samples K_-2 .. K_+2, lane by lane */
+    const vfloat ex1 = epx * lambda;
+    const vfloat ey1 = epy * lambda;
+    float sx[5][LSD_VEC], sy[5][LSD_VEC], k[5][LSD_VEC];
+    int sampled[LSD_VEC];
+    VSTORE(first_x, sx[0]);
+    VSTORE(first_y, sy[0]);
+    VSTORE(xf - ex1, sx[1]);
+    VSTORE(yf - ey1, sy[1]);
+    VSTORE(xf, sx[2]);
+    VSTORE(yf, sy[2]);
+    VSTORE(xf + ex1, sx[3]);
+    VSTORE(yf + ey1, sy[3]);
+    VSTORE(last_x, sx[4]);
+    VSTORE(last_y, sy[4]);
+    VSTORE(VMASK01(pending), sampled);
+    VLANE_LOOP(l) {
+        for (int m = 0; m < 5; ++m)
+            k[m][l] = sampled[l] ? map_interp_cache(kf_cache, u.width, sx[m][l], sy[m][l]) : 0.0f;
+    }
+    const vfloat km2 = VLOAD(k[0]);
+    const vfloat km1 = VLOAD(k[1]);
+    const vfloat k0 = VLOAD(k[2]);
+    const vfloat kp1 = VLOAD(k[3]);
+    const vfloat kp2 = VLOAD(k[4]);
+
+    /* 6. near and far end of the search segment in the reference frame */
+    vfloat pc0 = pinf0 + u.kt0 * mx;
+    vfloat pc1 = pinf1 + u.kt1 * mx;
+    vfloat pc2 = pinf2 + u.kt2 * mx;
+    mx = select(mx, (0.001f - pinf2) / u.kt2, pc2 < 0.001f);
+    pc0 = pinf0 + u.kt0 * mx;
+    pc1 = pinf1 + u.kt1 * mx;
+    pc2 = pinf2 + u.kt2 * mx;
+    vfloat pcx = pc0 / pc2;
+    vfloat pcy = pc1 / pc2;
+    const vfloat pf0 = pinf0 + u.kt0 * mn;
+    const vfloat pf1 = pinf1 + u.kt1 * mn;
+    const vfloat pf2 = pinf2 + u.kt2 * mn;
+    map_epl_fail(&code, &pending, (pf2 < 0.001f) | (mx < mn), MAP_CODE_OOB);
+    vfloat pfx = pf0 / pf2;
+    vfloat pfy = pf1 / pf2;
+    map_epl_fail(&code, &pending, isnan(pfx + pcx), MAP_CODE_ARITH);
+
+    /* 7. length, crop, unit step, extension, padding */
+    vfloat incx = pcx - pfx;
+    vfloat incy = pcy - pfy;
+    const vfloat len = sqrt(incx * incx + incy * incy);
+    map_epl_fail(&code, &pending, (!(len > 0.0f)) | isinf(len), MAP_CODE_ARITH);
+    const vint crop = len > LSD_MAX_EPL_LENGTH_CROP;
+    pcx = select(pcx, pfx + incx * LSD_MAX_EPL_LENGTH_CROP / len, crop);
+    pcy = select(pcy, pfy + incy * LSD_MAX_EPL_LENGTH_CROP / len, crop);
+    const vfloat step = LSD_GRADIENT_SAMPLE_DIST / len;
+    incx = incx * step;
+    incy = incy * step;
+    pfx = pfx - incx;
+    pfy = pfy - incy;
+    pcx = pcx + incx;
+    pcy = pcy + incy;
+    const vint short_segment = len < LSD_MIN_EPL_LENGTH_CROP;
+    const vfloat pad = (LSD_MIN_EPL_LENGTH_CROP - len) / 2.0f;
+    pfx = select(pfx, pfx - incx * pad, short_segment);
+    pfy = select(pfy, pfy - incy * pad, short_segment);
+    pcx = select(pcx, pcx + incx * pad, short_segment);
+    pcy = select(pcy, pcy + incy * pad, short_segment);
+
+    /* 8. both ends inside the sampling box; the near end slides back onto it */
+    const float lo = (float)LSD_SAMPLE_POINT_TO_BORDER;
+    const float hx = (float)(u.width - LSD_SAMPLE_POINT_TO_BORDER);
+    const float hy = (float)(u.height - LSD_SAMPLE_POINT_TO_BORDER);
+    map_epl_fail(&code, &pending, map_epl_outside(pfx, pfy, lo, hx, hy), MAP_CODE_OOB);
+    const vint close_out = map_epl_outside(pcx, pcy, lo, hx, hy);
+    const vint xlo = pcx <= lo;
+    const vint xs = xlo | (pcx >= hx);
+    const vfloat tx = select((hx - pcx) / incx, (lo - pcx) / incx, xlo);
+    pcx = select(pcx, pcx + tx * incx, xs); /* tx, xs come from the old pcx */
+    pcy = select(pcy, pcy + tx * incy, xs);
+    const vint ylo = pcy <= lo;
+    const vint ys = ylo | (pcy >= hy);
+    const vfloat ty = select((hy - pcy) / incy, (lo - pcy) / incy, ylo);
+    pcx = select(pcx, pcx + ty * incx, ys); /* ty, ys come from the old pcy */
+    pcy = select(pcy, pcy + ty * incy, ys);
+    const vfloat fx = pcx - pfx;
+    const vfloat fy = pcy - pfy;
+    const vfloat new_len = sqrt(fx * fx + fy * fy);
+    map_epl_fail(&code, &pending,
+                 close_out & (map_epl_outside(pcx, pcy, lo, hx, hy) | (new_len < 8.0f)),
+                 MAP_CODE_OOB);
+
+    /* 9. scan length: step i >= 1 runs while every earlier one ran and i has not passed pClose.
+     * A lane that stops stays stopped, so the loop may end once no lane runs. */
+    const vint neg_x = incx < 0.0f;
+    const vint neg_y = incy < 0.0f;
+    vint alive = pending;
+    vint n = (vint)1;
+    for (int i = 1; i <= MAP_MAX_STEPS; ++i) {
+        const vfloat fi = (vfloat)(float)i;
+        const vfloat cx = pfx + fi * incx;
+        const vfloat cy = pfy + fi * incy;
+        alive = alive & (neg_x == (cx > pcx)) & (neg_y == (cy > pcy));
+        n = n + VMASK01(alive);
+        if (!map_epl_any(alive)) break;
+    }
+    map_epl_fail(&code, &pending, n > MAP_MAX_STEPS, MAP_CODE_ARITH);
+
+    /* 10. squared keyframe gradient along the line (sample distance lambda) */
+    vfloat t = kp2 - kp1;
+    vfloat grad = t * t;
+    t = kp1 - k0;
+    grad = grad + t * t;
+    t = k0 - km1;
+    grad = grad + t * t;
+    t = km1 - km2;
+    grad = grad + t * t;
+    grad = grad / (lambda * lambda);
+
+    /* 11. outputs */
+    const vint scan = pending;
+    const vfloat zero = (vfloat)0.0f;
+    e->h = c.h;
+    e->maxgrad = c.maxgrad;
+    e->gx = c.gx;
+    e->gy = c.gy;
+    e->action = c.action;
+    e->code = code;
+    e->epx = select(zero, epx, scan);
+    e->epy = select(zero, epy, scan);
+    e->lambda = select(zero, lambda, scan);
+    e->epl_length = select(zero, len, scan);
+    e->sx = select(zero, incx, scan);
+    e->sy = select(zero, incy, scan);
+    e->grad_along = select(zero, grad, scan);
+
+    float jpx[LSD_VEC], jpy[LSD_VEC], jsx[LSD_VEC], jsy[LSD_VEC];
+    int jn[LSD_VEC];
+    VSTORE(pfx, jpx);
+    VSTORE(pfy, jpy);
+    VSTORE(incx, jsx);
+    VSTORE(incy, jsy);
+    VSTORE(select((vint)0, n, scan), jn);
+    VLANE_LOOP(l) {
+        const int on = jn[l] > 0;
+        jobs[l].px = on ? jpx[l] : 0.0f;
+        jobs[l].py = on ? jpy[l] : 0.0f;
+        jobs[l].sx = on ? jsx[l] : 0.0f;
+        jobs[l].sy = on ? jsy[l] : 0.0f;
+        for (int m = 0; m < 5; ++m) jobs[l].k[m] = on ? k[m][l] : 0.0f;
+        jobs[l].n = jn[l];
+    }
+}
+
+#ifndef LSD_FUNCTIONS_ONLY
+STAGE_KERNEL void map_epipolar(const map_update u, __global const int *restrict bands,
+                               __global const map_cache_t *restrict kf_cache
+                               CH_IN(ch_check_to_epipolar, map_checked)
+                               CH_OUT(ch_epipolar_to_generate, map_job)
+                               CH_OUT(ch_epipolar_to_depth, map_epl))
+{
+    CH_OPEN(ch_check_to_epipolar);
+    CH_OPEN(ch_epipolar_to_generate);
+    CH_OPEN(ch_epipolar_to_depth);
+    int r0, r1;
+    map_rows(bands, 1, u.height, &r0, &r1);
+    const int nbx = u.width / MAP_UNROLL;
+    for (int r = r0; r < r1; ++r) {
+        PIPELINE_LOOP
+        for (int bx = 0; bx < nbx; ++bx) {
+            map_checked c;
+            map_epl e;
+            map_job jobs[LSD_VEC];
+            CH_READ(ch_check_to_epipolar, c);
+            map_epipolar_block(c, r, bx, u, kf_cache, &e, jobs);
+            VLANE_LOOP(l) {
+                if (jobs[l].n > 0) CH_WRITE(ch_epipolar_to_generate, jobs[l]);
+            }
+            CH_WRITE(ch_epipolar_to_depth, e);
+        }
+    }
+    map_job end = map_epipolar_end_job();
+    CH_WRITE(ch_epipolar_to_generate, end);
+    CH_CLOSE_READ(ch_check_to_epipolar);
+    CH_CLOSE_WRITE(ch_epipolar_to_generate);
+    CH_CLOSE_WRITE(ch_epipolar_to_depth);
+}
+#endif
