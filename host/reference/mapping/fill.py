@@ -1,0 +1,78 @@
+"""Reference of kernels/mapping/fill.cl: fill holes (facts 8.1).
+
+Every pixel depends only on the input (pre-fill) map, so the 5x5 window is evaluated for all
+pixels at once with shifted arrays; the float sums run over the window in the kernel's order
+(dy = -2..2 outer, dx = -2..2 inner), one masked float32 addition per cell.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ... import constants as C
+from ...mapping import codes as K
+from .integrate import unzero
+
+f32 = np.float32
+
+
+def window(a: np.ndarray, dy: int, dx: int, fill=0) -> np.ndarray:
+    """a shifted so that out[y, x] = a[y + dy, x + dx], ``fill`` outside the image."""
+    h, w = a.shape
+    out = np.full_like(a, fill)
+    ys, yd = slice(max(0, dy), min(h, h + dy)), slice(max(0, -dy), min(h, h - dy))
+    xs, xd = slice(max(0, dx), min(w, w + dx)), slice(max(0, -dx), min(w, w - dx))
+    out[yd, xd] = a[ys, xs]
+    return out
+
+
+def filled_range(h: int, w: int) -> np.ndarray:
+    """(H, W) bool: the pixels fill holes may change, 3 <= x < w - 2 and 3 <= y < h - 2."""
+    y, x = np.mgrid[0:h, 0:w]
+    return (x >= 3) & (x < w - 2) & (y >= 3) & (y < h - 2)
+
+
+def validity_sum(px: np.ndarray) -> np.ndarray:
+    """(H, W) int: V, the 5x5 sum of the validity of valid pixels (0 outside the image)."""
+    hyp = px["h"]
+    v = np.where(hyp["valid"] != 0, hyp["validity"], 0).astype(np.int64)
+    out = np.zeros(v.shape, np.int64)
+    for dy in range(-2, 3):
+        for dx in range(-2, 3):
+            out += window(v, dy, dx)
+    return out
+
+
+def map_fill(px: np.ndarray, u) -> np.ndarray:
+    """(H, W) map_px and the update's map_update -> (H, W) map_px with the holes filled."""
+    out = px.copy()
+    if not u["fill"]:
+        return out
+    hyp = px["h"]
+    h, w = hyp.shape
+    valid = hyp["valid"] != 0
+    vsum = np.zeros((h, w), np.int32)
+    sum_d = np.zeros((h, w), f32)
+    sum_w = np.zeros((h, w), f32)
+    with np.errstate(all="ignore"):
+        for dy in range(-2, 3):
+            for dx in range(-2, 3):
+                m = window(valid, dy, dx, False)
+                var = window(hyp["var"], dy, dx, f32(1))
+                vsum = vsum + np.where(m, window(hyp["validity"], dy, dx), 0).astype(np.int32)
+                sum_d = np.where(m, sum_d + window(hyp["idepth"], dy, dx) / var, sum_d)
+                sum_w = np.where(m, sum_w + f32(1) / var, sum_w)
+        new_idepth = unzero(sum_d / sum_w)
+    candidate = filled_range(h, w) & ~valid & (px["maxgrad"] >= f32(C.MIN_USE_GRAD))
+    fill = candidate & (((hyp["blacklisted"] >= C.MIN_BLACKLIST) & (vsum > C.VAL_SUM_MIN_FOR_CREATE))
+                        | (vsum > C.VAL_SUM_MIN_FOR_UNBLACKLIST))
+    o = out["h"]
+    o["valid"] = np.where(fill, 1, o["valid"])
+    o["blacklisted"] = np.where(fill, 0, o["blacklisted"])
+    o["validity"] = np.where(fill, 0, o["validity"])
+    o["opcode"] = np.where(fill, o["opcode"] | K.OP_FILLED, o["opcode"])
+    o["next_stereo"] = np.where(fill, f32(0), o["next_stereo"])
+    o["idepth"] = np.where(fill, new_idepth, o["idepth"])
+    o["var"] = np.where(fill, f32(C.VAR_RANDOM_INIT_INITIAL), o["var"])
+    o["sidepth"] = np.where(fill, f32(-1), o["sidepth"])
+    o["svar"] = np.where(fill, f32(-1), o["svar"])
+    return out

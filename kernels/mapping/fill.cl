@@ -1,0 +1,201 @@
+/* kernels/mapping/fill.cl -- mapping stage 3.10: fill holes (facts 8.1), a 5x5 window stage.
+ *
+ * For a pixel with 3 <= x < w - 2, 3 <= y < h - 2 that is invalid in the input and has
+ * maxgrad >= MIN_USE_GRAD (5): V = sum of the validity of the VALID pixels of its 5x5 window
+ * (int). If (blacklisted >= -1 && V > 30) || V > 100 it gets a new hypothesis {valid 1,
+ * blacklisted 0, next 0, validity 0, idepth UNZERO(sumD / sumW), var 0.125, sidepth = svar = -1}
+ * and opcode |= OP_FILLED, where sumD += idepth / var and sumW += 1 / var over the valid pixels
+ * of the window, dy = -2..2 outer, dx = -2..2 inner. Every other pixel leaves unchanged, and so
+ * does every pixel when !u.fill (the window latency and row bookkeeping stay the same). All reads
+ * see the input (pre-fill) values. Window cells outside the image never matter (the filled
+ * range keeps the window inside).
+ *
+ * Channels  : ch_integrate_to_fill (map_px) in: rows [a, b) at window depth 1;
+ *             ch_fill_to_regularize (map_px) out: rows [a', b') at depth 2 (a' = a + 2 unless
+ *             a == 0, b' = b - 2 unless b == h); blocks of MAP_UNROLL pixels, row-major.
+ *             Output row r - 2 is emitted after the last block of input row r; after the last
+ *             input row of the image's bottom band rows h - 2 and h - 1 follow.
+ * Arguments : u (map_update: fill, width, height; width <= MAP_MAX_WIDTH, else the kernel reads
+ *             nothing and the host's channel check reports it), bands (2 ints per compute unit)
+ * Parameters: MAP_UNROLL, MAP_CU, MAP_MAX_WIDTH (row-buffer length)
+ *
+ * Function API (the fused kernel calls these; the state lives in __local memory):
+ *   __local map_fill_state st;                     one per compute unit (kernel scope)
+ *   map_fill_init(&st, u)                          once, before the first push
+ *   map_fill_push(&st, row, bx, px)                every input block, in stream order
+ *   map_fill_due(r, r1, height, e0, e1, &f, &l)    after input row r is complete: emit rows f..l
+ *   map_fill_emit(&st, row, bx, u, &out)           every block of each row due, bx in order
+ * Row buffers: the window fields (valid, validity, idepth, var) in a ring of 5 rows (slot
+ * row % 5) with 2 padding cells each side, the other fields in a ring of 3 rows (row % 3): at most
+ * rows r - 2 .. r await emission when row r is pushed. Lanes read the window at offsets -2..+2
+ * straight from the row buffers (VLOAD at x0 + dx).
+ *
+ * Reference : host/reference/mapping/fill.py. Launcher: host/mapping/fill.py.
+ */
+#include "mapping/channels.h"
+#include "mapping/common.h"
+
+#define MAP_FILL_PAD 2
+#define MAP_FILL_STRIDE (MAP_MAX_WIDTH + 2 * MAP_FILL_PAD)
+#define MAP_FILL_WINDOW_ROWS 5
+#define MAP_FILL_PENDING_ROWS 3
+
+typedef struct {
+    /* window fields, ring of 5 rows: [slot * MAP_FILL_STRIDE + MAP_FILL_PAD + x] */
+    int valid[MAP_FILL_WINDOW_ROWS * MAP_FILL_STRIDE];
+    int validity[MAP_FILL_WINDOW_ROWS * MAP_FILL_STRIDE];
+    float idepth[MAP_FILL_WINDOW_ROWS * MAP_FILL_STRIDE];
+    float var[MAP_FILL_WINDOW_ROWS * MAP_FILL_STRIDE];
+    /* the other fields of the rows awaiting emission, ring of 3 rows: [slot * MAX_WIDTH + x] */
+    int blacklisted[MAP_FILL_PENDING_ROWS * MAP_MAX_WIDTH];
+    int opcode[MAP_FILL_PENDING_ROWS * MAP_MAX_WIDTH];
+    int steps[MAP_FILL_PENDING_ROWS * MAP_MAX_WIDTH];
+    float next_stereo[MAP_FILL_PENDING_ROWS * MAP_MAX_WIDTH];
+    float sidepth[MAP_FILL_PENDING_ROWS * MAP_MAX_WIDTH];
+    float svar[MAP_FILL_PENDING_ROWS * MAP_MAX_WIDTH];
+    float maxgrad[MAP_FILL_PENDING_ROWS * MAP_MAX_WIDTH];
+} map_fill_state;
+
+/* Mark the padding cells of every window row invalid (only lanes whose result is discarded
+ * read them, but their values are then defined). */
+static inline void map_fill_init(__local map_fill_state *st, const map_update u)
+{
+    const int width = u.width;
+    for (int s = 0; s < MAP_FILL_WINDOW_ROWS; ++s) {
+        for (int p = 0; p < MAP_FILL_PAD; ++p) {
+            const int left = s * MAP_FILL_STRIDE + p;
+            const int right = s * MAP_FILL_STRIDE + MAP_FILL_PAD + width + p;
+            st->valid[left] = st->valid[right] = 0;
+            st->validity[left] = st->validity[right] = 0;
+            st->idepth[left] = st->idepth[right] = 0.0f;
+            st->var[left] = st->var[right] = 1.0f;
+        }
+    }
+}
+
+/* Store input block bx of row `row`. */
+static inline void map_fill_push(__local map_fill_state *st, const int row, const int bx,
+                                 const map_px p)
+{
+    const int x0 = bx * MAP_UNROLL;
+    const int wi = (row % MAP_FILL_WINDOW_ROWS) * MAP_FILL_STRIDE + MAP_FILL_PAD + x0;
+    const int ci = (row % MAP_FILL_PENDING_ROWS) * MAP_MAX_WIDTH + x0;
+    VSTORE(p.h.valid, st->valid + wi);
+    VSTORE(p.h.validity, st->validity + wi);
+    VSTORE(p.h.idepth, st->idepth + wi);
+    VSTORE(p.h.var, st->var + wi);
+    VSTORE(p.h.blacklisted, st->blacklisted + ci);
+    VSTORE(p.h.opcode, st->opcode + ci);
+    VSTORE(p.steps, st->steps + ci);
+    VSTORE(p.h.next_stereo, st->next_stereo + ci);
+    VSTORE(p.h.sidepth, st->sidepth + ci);
+    VSTORE(p.h.svar, st->svar + ci);
+    VSTORE(p.maxgrad, st->maxgrad + ci);
+}
+
+/* Output rows due once input row r of [r0, r1) is complete: rows *first .. *last (none if
+ * *first > *last), for output rows [e0, e1). */
+static inline void map_fill_due(const int r, const int r1, const int height, const int e0,
+                                const int e1, int *first, int *last)
+{
+    *first = max(r - 2, e0);
+    *last = min((r == r1 - 1 && r1 == height) ? r : r - 2, e1 - 1);
+}
+
+/* x of each lane of the block starting at x0 */
+static inline vint map_fill_lane_x(const int x0)
+{
+    int xs[LSD_VEC];
+    for (int l = 0; l < LSD_VEC; ++l) xs[l] = x0 + l;
+    return VLOAD(xs);
+}
+
+/* Output block bx of row `row` (its input rows row - 2 .. row + 2 must have been pushed when
+ * the row is inside the filled range). */
+static inline void map_fill_emit(__local const map_fill_state *st, const int row, const int bx,
+                                 const map_update u, map_px *out)
+{
+    const int x0 = bx * MAP_UNROLL;
+    const int wi = (row % MAP_FILL_WINDOW_ROWS) * MAP_FILL_STRIDE + MAP_FILL_PAD + x0;
+    const int ci = (row % MAP_FILL_PENDING_ROWS) * MAP_MAX_WIDTH + x0;
+    out->h.valid = VLOAD(st->valid + wi);
+    out->h.validity = VLOAD(st->validity + wi);
+    out->h.idepth = VLOAD(st->idepth + wi);
+    out->h.var = VLOAD(st->var + wi);
+    out->h.blacklisted = VLOAD(st->blacklisted + ci);
+    out->h.opcode = VLOAD(st->opcode + ci);
+    out->steps = VLOAD(st->steps + ci);
+    out->h.next_stereo = VLOAD(st->next_stereo + ci);
+    out->h.sidepth = VLOAD(st->sidepth + ci);
+    out->h.svar = VLOAD(st->svar + ci);
+    out->maxgrad = VLOAD(st->maxgrad + ci);
+    if (!u.fill || row < 3 || row >= u.height - 2) return;
+
+    const vint x = map_fill_lane_x(x0);
+    const vint candidate = (x >= 3) & (x < u.width - 2) & (out->h.valid == 0) &
+                           (out->maxgrad >= LSD_MIN_USE_GRAD);
+    vint vsum = (vint)0;
+    vfloat sum_d = (vfloat)0.0f;
+    vfloat sum_w = (vfloat)0.0f;
+    for (int dy = -2; dy <= 2; ++dy) {
+        const int base = ((row + dy) % MAP_FILL_WINDOW_ROWS) * MAP_FILL_STRIDE + MAP_FILL_PAD + x0;
+        UNROLL_LOOP(5)
+        for (int dx = -2; dx <= 2; ++dx) {
+            const vint m = VLOAD(st->valid + base + dx) != 0;
+            const vfloat var = VLOAD(st->var + base + dx);
+            vsum += select((vint)0, VLOAD(st->validity + base + dx), m);
+            sum_d = select(sum_d, sum_d + VLOAD(st->idepth + base + dx) / var, m);
+            sum_w = select(sum_w, sum_w + 1.0f / var, m);
+        }
+    }
+    const vint fill = candidate & (((out->h.blacklisted >= LSD_MIN_BLACKLIST) &
+                                    (vsum > LSD_VAL_SUM_MIN_FOR_CREATE)) |
+                                   (vsum > LSD_VAL_SUM_MIN_FOR_UNBLACKLIST));
+    out->h.valid = select(out->h.valid, (vint)1, fill);
+    out->h.blacklisted = select(out->h.blacklisted, (vint)0, fill);
+    out->h.validity = select(out->h.validity, (vint)0, fill);
+    out->h.opcode = select(out->h.opcode, out->h.opcode | MAP_OP_FILLED, fill);
+    out->h.next_stereo = select(out->h.next_stereo, (vfloat)0.0f, fill);
+    out->h.idepth = select(out->h.idepth, map_unzero_v(sum_d / sum_w), fill);
+    out->h.var = select(out->h.var, (vfloat)LSD_VAR_RANDOM_INIT_INITIAL, fill);
+    out->h.sidepth = select(out->h.sidepth, (vfloat)-1.0f, fill);
+    out->h.svar = select(out->h.svar, (vfloat)-1.0f, fill);
+}
+
+#ifndef LSD_FUNCTIONS_ONLY
+STAGE_KERNEL void map_fill(const map_update u, __global const int *restrict bands
+                           CH_IN(ch_integrate_to_fill, map_px)
+                           CH_OUT(ch_fill_to_regularize, map_px))
+{
+    __local map_fill_state st;
+    CH_OPEN(ch_integrate_to_fill);
+    CH_OPEN(ch_fill_to_regularize);
+    int r0, r1, e0, e1;
+    map_rows(bands, 1, u.height, &r0, &r1);
+    map_rows(bands, 2, u.height, &e0, &e1);
+    const int nbx = u.width / MAP_UNROLL;
+    if (u.width <= MAP_MAX_WIDTH) {
+        map_fill_init(&st, u);
+        for (int r = r0; r < r1; ++r) {
+            PIPELINE_LOOP
+            for (int bx = 0; bx < nbx; ++bx) {
+                map_px p;
+                CH_READ(ch_integrate_to_fill, p);
+                map_fill_push(&st, r, bx, p);
+            }
+            int first, last;
+            map_fill_due(r, r1, u.height, e0, e1, &first, &last);
+            for (int e = first; e <= last; ++e) {
+                PIPELINE_LOOP
+                for (int bx = 0; bx < nbx; ++bx) {
+                    map_px q;
+                    map_fill_emit(&st, e, bx, u, &q);
+                    CH_WRITE(ch_fill_to_regularize, q);
+                }
+            }
+        }
+    }
+    CH_CLOSE_READ(ch_integrate_to_fill);
+    CH_CLOSE_WRITE(ch_fill_to_regularize);
+}
+#endif

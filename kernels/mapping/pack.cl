@@ -1,0 +1,154 @@
+/* kernels/mapping/pack.cl -- mapping stage 3.12: pack and output, the pipeline's sink.
+ *
+ * Per pixel of the band's own rows [o0, o1) (window depth 3):
+ *   records_out[i]  the hypothesis narrowed to map_record: valid = (valid != 0), blacklisted
+ *                   clamped to -128..127, validity and opcode clamped to 0..255, floats as they are
+ *   depth_idepth[i], depth_var[i]   the tracking depth (setDepth, facts 8.9): (sidepth, svar)
+ *                   where valid && sidepth >= -0.05, else (-1, -1)
+ *   heat[i]         += 1 where steps > 0 (the pixel was scanned in this update)
+ * and per compute unit c (written once, at the end):
+ *   stats[c * MAP_STATS + k]    ints: [0, 20) pixels per outcome (opcode & 31; 20..31 are not
+ *                   counted), FILLED / REG_REMOVED / OCCLUDED flag counts, VALID, DEPTH_SET,
+ *                   MAP_STAT_STEPS + clamp(steps, 0, MAP_MAX_STEPS) the histogram of scan steps
+ *   fstats[c * MAP_FSTATS + k]  floats, each one float32 sum in pixel order (row-major over the
+ *                   band, lanes in order): [0] sidepth over valid pixels, [1] the written tracking
+ *                   idepth over DEPTH_SET pixels (a skipped pixel adds +0.0f)
+ * Integer counts are exact; the float sums are sequential, so a reference that adds the same
+ * values in the same order agrees bit for bit.
+ *
+ * Channels  : ch_regularize_to_pack (map_px) in: rows [o0, o1), blocks of MAP_UNROLL pixels,
+ *             row-major
+ * Memory out: records_out, depth_idepth, depth_var, heat (W*H each, only the band's rows are
+ *             touched), stats (MAP_CU * MAP_STATS), fstats (MAP_CU * MAP_FSTATS)
+ * Arguments : u (map_update: width, height), bands, records_out, depth_idepth, depth_var, stats,
+ *             fstats, heat
+ * Parameters: MAP_UNROLL, MAP_CU
+ * Functions : map_pack_clear(&acc) once; map_pack_block(px, i0, records_out, depth_idepth,
+ *             depth_var, heat, &acc) per block, i0 = y * width + x of its first lane, blocks in
+ *             row-major order; map_pack_finish(&acc, stats, fstats) at the end (the fused kernel
+ *             calls these; acc is private).
+ * Reference : host/reference/mapping/pack.py. Launcher: host/mapping/pack.py.
+ */
+#include "mapping/channels.h"
+#include "mapping/common.h"
+
+/* the tracking depth's validity threshold on the smoothed inverse depth (facts 8.9) */
+#define MAP_PACK_MIN_SIDEPTH (-0.05f)
+
+typedef struct {
+    vint count[MAP_STATS]; /* per-lane partial counts, combined at the end */
+    float sidepth_valid;   /* sequential float sums (MAP_FSTAT_*) */
+    float sidepth_set;
+} map_pack_acc;
+
+static inline void map_pack_clear(map_pack_acc *acc)
+{
+    for (int k = 0; k < MAP_STATS; ++k) acc->count[k] = (vint)0;
+    acc->sidepth_valid = 0.0f;
+    acc->sidepth_set = 0.0f;
+}
+
+/* Pack block p at pixel index i0 (the first lane's y * width + x): memory outputs and sums. */
+static inline void map_pack_block(const map_px p, const size_t i0,
+                                  __global map_record *restrict records_out,
+                                  __global float *restrict depth_idepth,
+                                  __global float *restrict depth_var,
+                                  __global int *restrict heat, map_pack_acc *acc)
+{
+    const vint valid = p.h.valid != 0;
+    const vint depth_set = valid & (p.h.sidepth >= MAP_PACK_MIN_SIDEPTH);
+    const vint scanned = p.steps > 0;
+    VSTORE(select((vfloat)-1.0f, p.h.sidepth, depth_set), depth_idepth + i0);
+    VSTORE(select((vfloat)-1.0f, p.h.svar, depth_set), depth_var + i0);
+    VSTORE(VLOAD(heat + i0) + VMASK01(scanned), heat + i0);
+
+    /* records, one lane at a time */
+    int valid_l[LSD_VEC], bl_l[LSD_VEC], validity_l[LSD_VEC], op_l[LSD_VEC];
+    float next_l[LSD_VEC], id_l[LSD_VEC], var_l[LSD_VEC], sid_l[LSD_VEC], svar_l[LSD_VEC];
+    VSTORE(VMASK01(valid), valid_l);
+    VSTORE(clamp(p.h.blacklisted, -128, 127), bl_l);
+    VSTORE(clamp(p.h.validity, 0, 255), validity_l);
+    VSTORE(clamp(p.h.opcode, 0, 255), op_l);
+    VSTORE(p.h.next_stereo, next_l);
+    VSTORE(p.h.idepth, id_l);
+    VSTORE(p.h.var, var_l);
+    VSTORE(p.h.sidepth, sid_l);
+    VSTORE(p.h.svar, svar_l);
+    for (int l = 0; l < LSD_VEC; ++l) {
+        map_record r;
+        r.valid = (uchar)valid_l[l];
+        r.blacklisted = (char)bl_l[l];
+        r.validity = (uchar)validity_l[l];
+        r.opcode = (uchar)op_l[l];
+        r.next_stereo = next_l[l];
+        r.idepth = id_l[l];
+        r.var = var_l[l];
+        r.sidepth = sid_l[l];
+        r.svar = svar_l[l];
+        records_out[i0 + l] = r;
+    }
+
+    /* counts: one compare per bin, all lanes at once */
+    const vint outcome = p.h.opcode & MAP_OP_OUTCOME_MASK;
+    UNROLL_LOOP(MAP_OP_OUTCOMES)
+    for (int k = 0; k < MAP_OP_OUTCOMES; ++k) acc->count[MAP_STAT_OUTCOME + k] += VMASK01(outcome == k);
+    acc->count[MAP_STAT_FILLED] += VMASK01((p.h.opcode & MAP_OP_FILLED) != 0);
+    acc->count[MAP_STAT_REG_REMOVED] += VMASK01((p.h.opcode & MAP_OP_REG_REMOVED) != 0);
+    acc->count[MAP_STAT_OCCLUDED] += VMASK01((p.h.opcode & MAP_OP_OCCLUDED) != 0);
+    acc->count[MAP_STAT_VALID] += VMASK01(valid);
+    acc->count[MAP_STAT_DEPTH_SET] += VMASK01(depth_set);
+    const vint steps = clamp(p.steps, 0, MAP_MAX_STEPS);
+    UNROLL_LOOP(MAP_MAX_STEPS + 1)
+    for (int k = 0; k <= MAP_MAX_STEPS; ++k) acc->count[MAP_STAT_STEPS + k] += VMASK01(steps == k);
+
+    /* float sums, sequential in pixel order */
+    float sv[LSD_VEC], ss[LSD_VEC];
+    VSTORE(select((vfloat)0.0f, p.h.sidepth, valid), sv);
+    VSTORE(select((vfloat)0.0f, p.h.sidepth, depth_set), ss);
+    for (int l = 0; l < LSD_VEC; ++l) {
+        acc->sidepth_valid += sv[l];
+        acc->sidepth_set += ss[l];
+    }
+}
+
+/* Write this compute unit's statistics (lanes combined in order; integer sums are exact). */
+static inline void map_pack_finish(const map_pack_acc *acc, __global int *restrict stats,
+                                   __global float *restrict fstats)
+{
+    for (int k = 0; k < MAP_STATS; ++k) {
+        int lanes[LSD_VEC];
+        VSTORE(acc->count[k], lanes);
+        int total = 0;
+        for (int l = 0; l < LSD_VEC; ++l) total += lanes[l];
+        stats[(size_t)LSD_CU_ID * MAP_STATS + k] = total;
+    }
+    fstats[(size_t)LSD_CU_ID * MAP_FSTATS + MAP_FSTAT_SIDEPTH_VALID] = acc->sidepth_valid;
+    fstats[(size_t)LSD_CU_ID * MAP_FSTATS + MAP_FSTAT_SIDEPTH_SET] = acc->sidepth_set;
+}
+
+#ifndef LSD_FUNCTIONS_ONLY
+STAGE_KERNEL void map_pack(const map_update u, __global const int *restrict bands,
+                           __global map_record *restrict records_out,
+                           __global float *restrict depth_idepth,
+                           __global float *restrict depth_var, __global int *restrict stats,
+                           __global float *restrict fstats, __global int *restrict heat
+                           CH_IN(ch_regularize_to_pack, map_px))
+{
+    CH_OPEN(ch_regularize_to_pack);
+    int r0, r1;
+    map_rows(bands, 3, u.height, &r0, &r1);
+    const int nbx = u.width / MAP_UNROLL;
+    const int n_blk = (r1 - r0) * nbx;
+    map_pack_acc acc;
+    map_pack_clear(&acc);
+    PIPELINE_LOOP
+    for (int i = 0; i < n_blk; ++i) {
+        map_px p;
+        CH_READ(ch_regularize_to_pack, p);
+        map_pack_block(p, (size_t)r0 * u.width + (size_t)i * MAP_UNROLL, records_out,
+                       depth_idepth, depth_var, heat, &acc);
+    }
+    map_pack_finish(&acc, stats, fstats);
+    CH_CLOSE_READ(ch_regularize_to_pack);
+}
+#endif

@@ -1,0 +1,213 @@
+/* kernels/mapping/regularize.cl -- mapping stage 3.11: regularise (facts 8.2), a 5x5 window stage.
+ *
+ * For a pixel c with 2 <= x < w - 2, 2 <= y < h - 2 that is valid in the input:
+ * sum = val_sum = sum_ivar = 0 (floats), n_occ = n_not = 0, and over the valid pixels s of its
+ * 5x5 window (c included), dx = -2..2 OUTER, dy = -2..2 INNER:
+ *   diff = s.idepth - c.idepth; if diff*diff > s.var + c.var: an outlier, counted in n_occ when
+ *   s.idepth > c.idepth, and skipped; else val_sum += (float)s.validity; n_not++;
+ *   ivar = 1 / (s.var + (float)(dx*dx + dy*dy) * REG_DIST_VAR); sum += s.idepth * ivar;
+ *   sum_ivar += ivar.
+ * Then: val_sum < 24: valid = 0, blacklisted -= 1, opcode |= OP_REG_REMOVED; else if
+ * u.remove_occlusions && n_occ > n_not: valid = 0, opcode |= OP_OCCLUDED; else
+ * sidepth = UNZERO(sum / sum_ivar), svar = 1 / sum_ivar (idepth and var unchanged).
+ * Every other pixel leaves unchanged, and so does every pixel when !u.regularize (the window
+ * latency and row bookkeeping stay the same). All reads see the input (pre-regularise) values;
+ * window cells outside the image never matter (the regularised range keeps the window inside).
+ *
+ * Channels  : ch_fill_to_regularize (map_px) in: rows [a, b) at window depth 2;
+ *             ch_regularize_to_pack (map_px) out: rows [a', b') at depth 3 (the band's own
+ *             rows: a' = a + 2 unless a == 0, b' = b - 2 unless b == h); blocks of MAP_UNROLL
+ *             pixels, row-major. Output row r - 2 is emitted after the last block of input row
+ *             r; after the last input row of the image's bottom band rows h - 2, h - 1 follow.
+ * Arguments : u (map_update: regularize, remove_occlusions, width, height; width <=
+ *             MAP_MAX_WIDTH, else the kernel reads nothing and the host's channel check reports
+ *             it), bands (2 ints per compute unit)
+ * Parameters: MAP_UNROLL, MAP_CU, MAP_MAX_WIDTH (row-buffer length)
+ *
+ * Function API (the fused kernel calls these; the state lives in __local memory):
+ *   __local map_reg_state st;                      one per compute unit (kernel scope)
+ *   map_reg_init(&st, u)                           once, before the first push
+ *   map_reg_push(&st, row, bx, px)                 every input block, in stream order
+ *   map_reg_due(r, r1, height, e0, e1, &f, &l)     after input row r is complete: emit rows f..l
+ *   map_reg_emit(&st, row, bx, u, &out)            every block of each row due, bx in order
+ * Row buffers as in fill.cl: window fields (valid, validity, idepth, var) in a ring of 5 rows
+ * with 2 padding cells each side, the other fields in a ring of 3 rows.
+ *
+ * Reference : host/reference/mapping/regularize.py. Launcher: host/mapping/regularize.py.
+ */
+#include "mapping/channels.h"
+#include "mapping/common.h"
+
+#define MAP_REG_PAD 2
+#define MAP_REG_STRIDE (MAP_MAX_WIDTH + 2 * MAP_REG_PAD)
+#define MAP_REG_WINDOW_ROWS 5
+#define MAP_REG_PENDING_ROWS 3
+
+typedef struct {
+    /* window fields, ring of 5 rows: [slot * MAP_REG_STRIDE + MAP_REG_PAD + x] */
+    int valid[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
+    int validity[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
+    float idepth[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
+    float var[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
+    /* the other fields of the rows awaiting emission, ring of 3 rows: [slot * MAX_WIDTH + x] */
+    int blacklisted[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
+    int opcode[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
+    int steps[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
+    float next_stereo[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
+    float sidepth[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
+    float svar[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
+    float maxgrad[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
+} map_reg_state;
+
+/* Mark the padding cells of every window row invalid (only lanes whose result is discarded
+ * read them, but their values are then defined). */
+static inline void map_reg_init(__local map_reg_state *st, const map_update u)
+{
+    const int width = u.width;
+    for (int s = 0; s < MAP_REG_WINDOW_ROWS; ++s) {
+        for (int p = 0; p < MAP_REG_PAD; ++p) {
+            const int left = s * MAP_REG_STRIDE + p;
+            const int right = s * MAP_REG_STRIDE + MAP_REG_PAD + width + p;
+            st->valid[left] = st->valid[right] = 0;
+            st->validity[left] = st->validity[right] = 0;
+            st->idepth[left] = st->idepth[right] = 0.0f;
+            st->var[left] = st->var[right] = 1.0f;
+        }
+    }
+}
+
+/* Store input block bx of row `row`. */
+static inline void map_reg_push(__local map_reg_state *st, const int row, const int bx,
+                                const map_px p)
+{
+    const int x0 = bx * MAP_UNROLL;
+    const int wi = (row % MAP_REG_WINDOW_ROWS) * MAP_REG_STRIDE + MAP_REG_PAD + x0;
+    const int ci = (row % MAP_REG_PENDING_ROWS) * MAP_MAX_WIDTH + x0;
+    VSTORE(p.h.valid, st->valid + wi);
+    VSTORE(p.h.validity, st->validity + wi);
+    VSTORE(p.h.idepth, st->idepth + wi);
+    VSTORE(p.h.var, st->var + wi);
+    VSTORE(p.h.blacklisted, st->blacklisted + ci);
+    VSTORE(p.h.opcode, st->opcode + ci);
+    VSTORE(p.steps, st->steps + ci);
+    VSTORE(p.h.next_stereo, st->next_stereo + ci);
+    VSTORE(p.h.sidepth, st->sidepth + ci);
+    VSTORE(p.h.svar, st->svar + ci);
+    VSTORE(p.maxgrad, st->maxgrad + ci);
+}
+
+/* Output rows due once input row r of [r0, r1) is complete: rows *first .. *last (none if
+ * *first > *last), for output rows [e0, e1). */
+static inline void map_reg_due(const int r, const int r1, const int height, const int e0,
+                               const int e1, int *first, int *last)
+{
+    *first = max(r - 2, e0);
+    *last = min((r == r1 - 1 && r1 == height) ? r : r - 2, e1 - 1);
+}
+
+/* x of each lane of the block starting at x0 */
+static inline vint map_reg_lane_x(const int x0)
+{
+    int xs[LSD_VEC];
+    for (int l = 0; l < LSD_VEC; ++l) xs[l] = x0 + l;
+    return VLOAD(xs);
+}
+
+/* Output block bx of row `row` (its input rows row - 2 .. row + 2 must have been pushed when
+ * the row is inside the regularised range). */
+static inline void map_reg_emit(__local const map_reg_state *st, const int row, const int bx,
+                                const map_update u, map_px *out)
+{
+    const int x0 = bx * MAP_UNROLL;
+    const int wi = (row % MAP_REG_WINDOW_ROWS) * MAP_REG_STRIDE + MAP_REG_PAD + x0;
+    const int ci = (row % MAP_REG_PENDING_ROWS) * MAP_MAX_WIDTH + x0;
+    out->h.valid = VLOAD(st->valid + wi);
+    out->h.validity = VLOAD(st->validity + wi);
+    out->h.idepth = VLOAD(st->idepth + wi);
+    out->h.var = VLOAD(st->var + wi);
+    out->h.blacklisted = VLOAD(st->blacklisted + ci);
+    out->h.opcode = VLOAD(st->opcode + ci);
+    out->steps = VLOAD(st->steps + ci);
+    out->h.next_stereo = VLOAD(st->next_stereo + ci);
+    out->h.sidepth = VLOAD(st->sidepth + ci);
+    out->h.svar = VLOAD(st->svar + ci);
+    out->maxgrad = VLOAD(st->maxgrad + ci);
+    if (!u.regularize || row < 2 || row >= u.height - 2) return;
+
+    const vint x = map_reg_lane_x(x0);
+    const vint centre = (x >= 2) & (x < u.width - 2) & (out->h.valid != 0);
+    const vfloat c_idepth = out->h.idepth;
+    const vfloat c_var = out->h.var;
+    vfloat sum = (vfloat)0.0f;
+    vfloat val_sum = (vfloat)0.0f;
+    vfloat sum_ivar = (vfloat)0.0f;
+    vint n_occ = (vint)0;
+    vint n_not = (vint)0;
+    UNROLL_LOOP(5)
+    for (int dx = -2; dx <= 2; ++dx) {
+        for (int dy = -2; dy <= 2; ++dy) {
+            const int i = ((row + dy) % MAP_REG_WINDOW_ROWS) * MAP_REG_STRIDE + MAP_REG_PAD + x0 + dx;
+            const vint m = VLOAD(st->valid + i) != 0;
+            const vfloat s_idepth = VLOAD(st->idepth + i);
+            const vfloat s_var = VLOAD(st->var + i);
+            const vfloat diff = s_idepth - c_idepth;
+            const vint outlier = (diff * diff) > (s_var + c_var);
+            const vint inlier = m & (outlier == 0);
+            n_occ += VMASK01(m & outlier & (s_idepth > c_idepth));
+            n_not += VMASK01(inlier);
+            val_sum = select(val_sum, val_sum + VCONVERT(float, VLOAD(st->validity + i)), inlier);
+            const float dist = (float)(dx * dx + dy * dy) * LSD_REG_DIST_VAR;
+            const vfloat ivar = 1.0f / (s_var + dist);
+            sum = select(sum, sum + s_idepth * ivar, inlier);
+            sum_ivar = select(sum_ivar, sum_ivar + ivar, inlier);
+        }
+    }
+    const vint removed = centre & (val_sum < (float)LSD_VAL_SUM_MIN_FOR_KEEP);
+    const vint kept = centre & (removed == 0);
+    const vint occluded = kept & (vint)(u.remove_occlusions ? -1 : 0) & (n_occ > n_not);
+    const vint smoothed = kept & (occluded == 0);
+    out->h.valid = select(out->h.valid, (vint)0, removed | occluded);
+    out->h.blacklisted = out->h.blacklisted - VMASK01(removed);
+    out->h.opcode = out->h.opcode | select((vint)0, (vint)MAP_OP_REG_REMOVED, removed) |
+                    select((vint)0, (vint)MAP_OP_OCCLUDED, occluded);
+    out->h.sidepth = select(out->h.sidepth, map_unzero_v(sum / sum_ivar), smoothed);
+    out->h.svar = select(out->h.svar, 1.0f / sum_ivar, smoothed);
+}
+
+#ifndef LSD_FUNCTIONS_ONLY
+STAGE_KERNEL void map_regularize(const map_update u, __global const int *restrict bands
+                                 CH_IN(ch_fill_to_regularize, map_px)
+                                 CH_OUT(ch_regularize_to_pack, map_px))
+{
+    __local map_reg_state st;
+    CH_OPEN(ch_fill_to_regularize);
+    CH_OPEN(ch_regularize_to_pack);
+    int r0, r1, e0, e1;
+    map_rows(bands, 2, u.height, &r0, &r1);
+    map_rows(bands, 3, u.height, &e0, &e1);
+    const int nbx = u.width / MAP_UNROLL;
+    if (u.width <= MAP_MAX_WIDTH) {
+        map_reg_init(&st, u);
+        for (int r = r0; r < r1; ++r) {
+            PIPELINE_LOOP
+            for (int bx = 0; bx < nbx; ++bx) {
+                map_px p;
+                CH_READ(ch_fill_to_regularize, p);
+                map_reg_push(&st, r, bx, p);
+            }
+            int first, last;
+            map_reg_due(r, r1, u.height, e0, e1, &first, &last);
+            for (int e = first; e <= last; ++e) {
+                PIPELINE_LOOP
+                for (int bx = 0; bx < nbx; ++bx) {
+                    map_px q;
+                    map_reg_emit(&st, e, bx, u, &q);
+                    CH_WRITE(ch_regularize_to_pack, q);
+                }
+            }
+        }
+    }
+    CH_CLOSE_READ(ch_fill_to_regularize);
+    CH_CLOSE_WRITE(ch_regularize_to_pack);
+}
+#endif
