@@ -28,6 +28,9 @@ def default_bench_sequence(frames: int) -> Path:
 
 def _percentiles(ms: list[float]) -> dict:
     a = np.asarray(ms, np.float64)
+    if a.size == 0:
+        return {"median": float("nan"), "p95": float("nan"), "p99": float("nan"),
+                "mean": float("nan"), "max": float("nan")}
     return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
             "p99": float(np.percentile(a, 99)), "mean": float(a.mean()), "max": float(a.max())}
 
@@ -92,3 +95,64 @@ def bench_tracking(args, rt, params: dict) -> dict:
         "levels": f"{C.SE3_TRACKING_MAX_LEVEL - 1}..{C.SE3_TRACKING_MIN_LEVEL}",
     }
     return result
+
+
+def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict:
+    """Time keyframe updates of the mapping core on a sequence mapped with ground-truth poses.
+
+    One untimed warm-up pass over the frames, then a timed pass; every update of the timed pass
+    counts (``map_ms``: one whole update, observe + fill + regularise + setDepth, kernels and the
+    statistics read-back). The first ``reference_frames`` updates are repeated with the NumPy
+    reference on the very same inputs.
+    """
+    from .cli import _groundtruth_matrices
+    from .datasets import open_sequence
+    from .mapping import codes
+    from .reference.mapping import update as reference_update
+    from .slam import MonocularSystem
+
+    n = args.frames + 1
+    path = args.sequence if args.sequence is not None else default_bench_sequence(n)
+    seq = open_sequence(path, calib=args.calib, camera=args.camera, max_frames=args.max_frames or n)
+    gt = _groundtruth_matrices(seq, str(path))
+    frames = [seq[i] for i in range(min(n, len(seq)))]
+
+    warm = MonocularSystem(rt, seq.camera, tracking_params, mapping_params, "groundtruth", gt)
+    for f in frames:
+        warm.process(f)
+    system = MonocularSystem(rt, seq.camera, tracking_params, mapping_params, "groundtruth", gt)
+    system.depth.capture = []
+    for f in frames:
+        system.process(f)
+    updates = [m for m in system.map_records if m.kind == "update"]
+    ms = _percentiles([m.ms for m in updates])
+    hist = np.sum([m.stats["scan_steps_histogram"] for m in updates], axis=0)
+    steps = np.repeat(np.arange(len(hist)), hist)[hist[0]:] if hist.sum() > hist[0] else np.zeros(1)
+    ref_ms = []
+    for rec, kfi, kfc, refc, flags, u in system.depth.capture[:max(0, args.reference_frames)]:
+        t0 = time.perf_counter()
+        reference_update(rec, kfi, kfc, refc, flags, u, system.depth.pipe.band)
+        ref_ms.append((time.perf_counter() - t0) * 1e3)
+    cam = seq.camera
+    return {
+        "what": "mapping",
+        "device": rt.name,
+        "sequence": str(path),
+        "input_size": f"{cam.width}x{cam.height}",
+        "updates": len(updates),
+        "map_ms_median": ms["median"],
+        "map_ms_p95": ms["p95"],
+        "map_ms_p99": ms["p99"],
+        "map_ms_mean": ms["mean"],
+        "p99_over_median": ms["p99"] / ms["median"],
+        "reference_ms_median": float(np.median(ref_ms)) if ref_ms else None,
+        "reference_updates": len(ref_ms),
+        "speedup_vs_reference": (float(np.median(ref_ms)) / ms["median"]) if ref_ms else None,
+        "scan_steps_median": float(np.median(steps)),
+        "scan_steps_mean": float(steps.mean()),
+        "scanned_per_update_median": float(np.median([m.stats["scanned"] for m in updates])),
+        "scanned_share_median": float(np.median([m.stats["scanned"] for m in updates])) / (cam.width * cam.height),
+        "keyframe_change_ms_median": _percentiles([m.ms for m in system.map_records if m.kind == "keyframe"]).get("median"),
+        "params": mapping_params,
+        "max_steps": codes.MAX_STEPS,
+    }

@@ -13,6 +13,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from .errors import InputError, LsdflowError
 
 
@@ -21,9 +23,15 @@ def _add_device_args(p: argparse.ArgumentParser) -> None:
                    help="OpenCL device: P:D indices (see `lsdflow devices`) or a name substring "
                         "such as pthread, basic or nvidia (default: $PYOPENCL_CTX, else PoCL)")
     p.add_argument("--tuning", metavar="FILE",
-                   help="tuning-result file for the tracking core (default: tuning/tracking.json)")
+                   help="tuning-result file for the tracking core (default: the file in tuning/ "
+                        "whose device matches)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="override one tracking parameter (repeatable), e.g. TRACK_CU=1")
+    p.add_argument("--map-tuning", metavar="FILE",
+                   help="tuning-result file for the mapping core (default: the file in tuning/ "
+                        "whose device matches)")
+    p.add_argument("--map-param", action="append", default=[], metavar="NAME=VALUE",
+                   help="override one mapping parameter (repeatable), e.g. MAP_CU=2")
 
 
 def _add_sequence_args(p: argparse.ArgumentParser) -> None:
@@ -40,16 +48,23 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run on a camera sequence (TUM RGB-D layout)")
     p.add_argument("sequence", type=Path, help="sequence folder (rgb.txt, rgb/, depth.txt, ...)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    p.add_argument("--depth-source", choices=("dataset",), default="dataset",
-                   help="where keyframe depth comes from: the sequence's depth images")
+    p.add_argument("--pose-source", choices=("track", "groundtruth"), default="track",
+                   help="track: full monocular SLAM (default); groundtruth: map with the sequence's "
+                        "ground-truth poses (metric map, isolates mapping from tracking)")
+    p.add_argument("--depth-source", choices=("mapping", "dataset"), default="mapping",
+                   help="mapping: keyframe depth from the mapping core (default); dataset: from the "
+                        "sequence's depth images (tracking only, metric)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random depth initialisation")
     _add_sequence_args(p)
     _add_device_args(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    p = sub.add_parser("demo", help="render a small synthetic sequence and run on it")
+    p = sub.add_parser("demo", help="render a small synthetic sequence and run monocular SLAM on it")
     p.add_argument("--out", type=Path, default=Path("lsdflow-demo"), metavar="DIR",
                    help="output folder (default: ./lsdflow-demo)")
     p.add_argument("--frames", type=int, default=60, help="frames to render (default 60)")
+    p.add_argument("--depth-source", choices=("mapping", "dataset"), default="mapping",
+                   help="mapping: full monocular SLAM (default); dataset: tracking on rendered depth")
     _add_device_args(p)
 
     p = sub.add_parser("synth", help="render a synthetic sequence in TUM RGB-D layout")
@@ -63,9 +78,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true")
 
     p = sub.add_parser("bench", help="benchmark a core and print numbers")
-    p.add_argument("--what", choices=("tracking",), required=True)
+    p.add_argument("--what", choices=("tracking", "mapping"), required=True)
     p.add_argument("sequence", type=Path, nargs="?",
-                   help="sequence folder with depth (default: a rendered 640x480 synthetic one)")
+                   help="sequence folder with depth and ground truth (default: a rendered 640x480 "
+                        "synthetic one)")
     p.add_argument("--frames", type=int, default=30, help="frames to time (default 30)")
     p.add_argument("--reference-frames", type=int, default=5,
                    help="frames also run through the NumPy reference (default 5)")
@@ -75,27 +91,39 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("devices", help="list OpenCL devices")
     p = sub.add_parser("params", help="print the tunable parameters")
-    p.add_argument("--what", choices=("tracking",), default="tracking")
+    p.add_argument("--what", choices=("tracking", "mapping"), default="tracking")
     return ap
 
 
-def tracking_params(args, device_name: str) -> dict:
-    """Table defaults <- tuning file <- --param overrides.
+def _resolve_params(table, tuning, overrides, device_name: str) -> dict:
+    """Table defaults <- tuning file <- NAME=VALUE overrides.
 
-    The tuning file is ``--tuning FILE`` if given, else the project file in tuning/ whose device
-    matches the device in use (none: the table defaults)."""
+    The tuning file is ``tuning`` if given, else the project file in tuning/ for this table's
+    pipeline whose device matches the device in use (none: the table defaults)."""
     from . import TUNING_DIR
     from .params import find_tuning, load_tuning, parse_overrides
+
+    values = table.defaults()
+    if tuning is None and TUNING_DIR.is_dir():
+        tuning = find_tuning(table, TUNING_DIR, device_name)
+    if tuning is not None:
+        values = load_tuning(tuning, table)
+    values.update(parse_overrides(overrides, table))
+    return table.resolve(values, source="parameters")
+
+
+def tracking_params(args, device_name: str) -> dict:
     from .tracking.params import TRACKING_PARAMS
 
-    values = TRACKING_PARAMS.defaults()
-    tuning = getattr(args, "tuning", None)
-    if tuning is None and TUNING_DIR.is_dir():
-        tuning = find_tuning(TRACKING_PARAMS, TUNING_DIR, device_name)
-    if tuning is not None:
-        values = load_tuning(tuning, TRACKING_PARAMS)
-    values.update(parse_overrides(getattr(args, "param", []), TRACKING_PARAMS))
-    return TRACKING_PARAMS.resolve(values, source="parameters")
+    return _resolve_params(TRACKING_PARAMS, getattr(args, "tuning", None), getattr(args, "param", []),
+                           device_name)
+
+
+def mapping_params(args, device_name: str) -> dict:
+    from .mapping.params import MAPPING_PARAMS
+
+    return _resolve_params(MAPPING_PARAMS, getattr(args, "map_tuning", None),
+                           getattr(args, "map_param", []), device_name)
 
 
 def _open(args):
@@ -105,34 +133,68 @@ def _open(args):
                          max_frames=args.max_frames)
 
 
+def _groundtruth_matrices(seq, source: str) -> np.ndarray:
+    """Camera-to-world 4x4 per frame with world = the first camera; InputError if any is missing."""
+    from .lie import SE3
+
+    gt = seq.groundtruth_for(seq.timestamps)
+    missing = np.flatnonzero(~np.all(np.isfinite(gt), axis=1))
+    if len(missing):
+        raise InputError(f"{source}: --pose-source groundtruth needs a ground-truth pose for every "
+                         f"frame; {len(missing)} frame(s) have none within 0.02 s (first: frame "
+                         f"{int(missing[0])}, t = {seq.timestamps[missing[0]]:.6f})")
+    M = np.array([SE3.from_tum(*g).matrix() for g in gt])
+    return np.linalg.inv(M[0]) @ M
+
+
 def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
     from .opencl import default_runtime
     from .progress import Progress
+    from .slam import MonocularSystem, write_slam_outputs
     from .system import DepthSourceSystem, write_outputs
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} exists and is not a folder")
+    depth_source = getattr(args, "depth_source", "mapping")
+    pose_source = getattr(args, "pose_source", "track")
+    if depth_source == "dataset" and pose_source != "track":
+        raise InputError("--depth-source dataset tracks every frame on depth images; it cannot be "
+                         "combined with --pose-source groundtruth")
     seq = sequence if sequence is not None else _open(args)
     if len(seq) == 0:
         raise InputError(f"{args.sequence}: the sequence has no frames")
     if getattr(seq, "has_groundtruth", False):
         seq.groundtruth()  # parse groundtruth.txt now: a malformed line fails before tracking
-    rt = default_runtime(args.device)
-    params = tracking_params(args, rt.name)
-    system = DepthSourceSystem(rt, seq.camera, params)
+    gt = None
+    if pose_source == "groundtruth":
+        if not getattr(seq, "has_groundtruth", False):
+            raise InputError(f"{args.sequence}: --pose-source groundtruth needs groundtruth.txt")
+        gt = _groundtruth_matrices(seq, f"{args.sequence}/groundtruth.txt")
+    rt = default_runtime(args.device, "tracking" if depth_source == "dataset" else "mapping")
+    tparams = tracking_params(args, rt.name)
     quiet = args.quiet if quiet is None else quiet
-    bar = Progress(len(seq), "tracking", enabled=not quiet)
+    cam = {k: getattr(seq.camera, k) for k in ("width", "height", "fx", "fy", "cx", "cy")}
+    info = {"sequence": str(getattr(args, "sequence", "")), "device": rt.name,
+            "depth_source": depth_source, "pose_source": pose_source, "tracking_params": tparams,
+            "camera": cam}
+    if depth_source == "dataset":
+        system = DepthSourceSystem(rt, seq.camera, tparams)
+    else:
+        mparams = mapping_params(args, rt.name)
+        info["mapping_params"] = mparams
+        info["seed"] = getattr(args, "seed", 0)
+        system = MonocularSystem(rt, seq.camera, tparams, mparams, pose_source, gt, getattr(args, "seed", 0))
+    bar = Progress(len(seq), "slam" if depth_source == "mapping" else "tracking", enabled=not quiet)
     t0 = time.perf_counter()
     for i in range(len(seq)):
         rec = system.process(seq[i])
         bar.update(i + 1, f"kf {rec.keyframe_id} {rec.track_ms:5.1f} ms" + (" LOST" if rec.lost else ""))
     bar.close()
-    wall = time.perf_counter() - t0
-    info = {"sequence": str(getattr(args, "sequence", "")), "device": rt.name,
-            "depth_source": "dataset", "tracking_params": params,
-            "camera": {k: getattr(seq.camera, k) for k in ("width", "height", "fx", "fy", "cx", "cy")}}
-    return write_outputs(args.out, system.records, seq, info, wall)
+    if depth_source == "dataset":
+        return write_outputs(args.out, system.records, seq, info, time.perf_counter() - t0)
+    system.close()
+    return write_slam_outputs(args.out, system, seq, info, time.perf_counter() - t0)
 
 
 def cmd_demo(args) -> int:
@@ -145,16 +207,27 @@ def cmd_demo(args) -> int:
         render_sequence(seq_dir, frames=args.frames, motion="xyz", seed=0, overwrite=True)
     seq = open_sequence(seq_dir)
     run_args = argparse.Namespace(sequence=seq_dir, out=args.out / "run", device=args.device,
-                                  tuning=args.tuning, param=args.param, quiet=False)
+                                  tuning=args.tuning, param=args.param, map_tuning=args.map_tuning,
+                                  map_param=args.map_param, depth_source=args.depth_source,
+                                  pose_source="track", seed=0, quiet=False)
     result = cmd_run(run_args, sequence=seq)
     s = result["summary"]
     ev = result.get("eval", {})
-    print(f"lsdflow demo: {s['frames']} frames, {s['keyframes']} keyframes, "
+    mode = "monocular SLAM" if args.depth_source == "mapping" else "tracking on dataset depth"
+    print(f"lsdflow demo ({mode}): {s['frames']} frames, {s['keyframes']} keyframes, "
           f"{s['fps']:.1f} frames/s end to end, tracking median {s.get('track_ms_median', 0):.2f} ms/frame")
-    if ev:
-        print(f"ATE RMSE {ev['ate_rmse'] * 1000:.2f} mm (SE3-aligned, {ev['n_gt_matched']} poses), "
-              f"RPE {ev['rpe_trans_rmse_per_s'] * 1000:.2f} mm/s, {ev['rpe_rot_rmse_per_s']:.3f} deg/s")
-    print(f"outputs in {args.out / 'run'} (trajectory.txt, stats.json, eval.json, trajectory.png)")
+    tr = ev.get("trajectory", ev if "ate_rmse" in ev else {})
+    if tr:
+        print(f"ATE RMSE {tr['ate_rmse'] * 1000:.2f} mm ({tr.get('align', 'se3').upper()}-aligned, "
+              f"{tr['n_gt_matched']} poses), RPE {tr['rpe_trans_rmse_per_s'] * 1000:.2f} mm/s, "
+              f"{tr['rpe_rot_rmse_per_s']:.3f} deg/s")
+    depth = ev.get("depth", {}).get("overall", {})
+    if depth.get("evaluated_pixels"):
+        print(f"depth: {depth['keyframes']} keyframes, {100 * depth['coverage_mean']:.0f} % of pixels "
+              f"estimated, relative inverse-depth error median {100 * depth['rel_err_median']:.1f} %, "
+              f"90th percentile {100 * depth['rel_err_p90']:.1f} % (scale-aligned per keyframe); "
+              f"mapping median {s.get('map_ms', {}).get('median', 0):.1f} ms/update")
+    print(f"outputs in {args.out / 'run'}")
     return 0
 
 
@@ -175,11 +248,14 @@ def cmd_synth(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import bench_tracking
+    from .bench import bench_mapping, bench_tracking
     from .opencl import default_runtime
 
-    rt = default_runtime(args.device)
-    result = bench_tracking(args, rt, tracking_params(args, rt.name))
+    rt = default_runtime(args.device, args.what)
+    if args.what == "tracking":
+        result = bench_tracking(args, rt, tracking_params(args, rt.name))
+    else:
+        result = bench_mapping(args, rt, tracking_params(args, rt.name), mapping_params(args, rt.name))
     if args.json:
         print(json.dumps(result))
     else:
@@ -200,9 +276,10 @@ def cmd_devices(args) -> int:
 
 
 def cmd_params(args) -> int:
+    from .mapping.params import MAPPING_PARAMS
     from .tracking.params import TRACKING_PARAMS
 
-    print(TRACKING_PARAMS.markdown())
+    print((MAPPING_PARAMS if args.what == "mapping" else TRACKING_PARAMS).markdown())
     return 0
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 from typing import Any, Iterator
@@ -70,3 +71,31 @@ def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
         raise OSError(f"could not encode image for {path}")
     with atomic_path(path) as tmp:
         tmp.write_bytes(buf.tobytes())
+
+
+@contextlib.contextmanager
+def staged_outputs(out_dir: str | os.PathLike) -> Iterator[Path]:
+    """All-or-nothing output folder: yield a staging folder inside ``out_dir``; on success move
+    its files (and sub-folders' files) into ``out_dir``. On failure nothing new is left behind,
+    and ``out_dir`` itself is removed again if this call created it."""
+    from .errors import InputError
+
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"output folder {out_dir} exists and is not a folder")
+    created = not out_dir.exists()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=".lsdflow-outputs.", suffix=".tmp", dir=out_dir))
+    try:
+        yield stage
+        for f in sorted(stage.rglob("*")):
+            if f.is_file():
+                target = out_dir / f.relative_to(stage)
+                target.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(f, target)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        if created:
+            shutil.rmtree(out_dir, ignore_errors=True)
+        raise
+    shutil.rmtree(stage, ignore_errors=True)

@@ -168,11 +168,15 @@ def kernel_path(source_file: str) -> Path:
     return KERNEL_DIR / source_file
 
 
-def default_runtime(device_spec: str | None = None) -> Runtime:
-    """A Runtime on ``device_spec``, else on the device a project tuning file names (see above)."""
+def default_runtime(device_spec: str | None = None, pipeline: str = "tracking") -> Runtime:
+    """A Runtime on ``device_spec``, else on the device the project's tuning files for
+    ``pipeline`` ("tracking" or "mapping") name as the default (see the module docstring)."""
     from . import TUNING_DIR
     from .params import tuning_files
-    from .tracking.params import TRACKING_PARAMS
 
-    prefer = tuple(dev for _, dev in tuning_files(TRACKING_PARAMS, TUNING_DIR)) if TUNING_DIR.is_dir() else ()
+    if pipeline == "mapping":
+        from .mapping.params import MAPPING_PARAMS as table
+    else:
+        from .tracking.params import TRACKING_PARAMS as table
+    prefer = tuple(dev for _, dev in tuning_files(table, TUNING_DIR)) if TUNING_DIR.is_dir() else ()
     return Runtime(device_spec, prefer)

@@ -13,7 +13,9 @@ Tuning-result file (``tuning/*.json``)::
       "pipeline": "tracking",
       "device": "Portable Computing Language / pthread-Intel(R) Xeon(R) Processor",
       "params": {"TRACK_BANKS": 4, "TRACK_UNROLL": 1, ...},
-      "measured": {"track_ms_median": 5.1, ...}        (optional, free-form numbers)
+      "measured": {"track_ms_median": 5.1, ...},       (optional, free-form)
+      "default": true                                  (optional: prefer this file's device
+                                                         when no device is given)
     }
 """
 from __future__ import annotations
@@ -151,8 +153,9 @@ def load_tuning(path: str | Path, table: ParamTable) -> dict:
 
 
 def tuning_files(table: ParamTable, folder: Path) -> list[tuple[Path, str]]:
-    """(file, device) of every tuning file for ``table``'s pipeline in ``folder``, sorted by name."""
-    out = []
+    """(file, device) of every tuning file for ``table``'s pipeline in ``folder``: files marked
+    ``"default": true`` first, then by name."""
+    out, first = [], []
     for f in sorted(Path(folder).glob("*.json")):
         try:
             data = json.loads(f.read_text())
@@ -160,8 +163,8 @@ def tuning_files(table: ParamTable, folder: Path) -> list[tuple[Path, str]]:
             raise ParamError(f"{f}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
         if isinstance(data, dict) and data.get("format") == TUNING_FORMAT and \
                 data.get("pipeline") == table.pipeline:
-            out.append((f, str(data.get("device", ""))))
-    return out
+            (first if data.get("default") is True else out).append((f, str(data.get("device", ""))))
+    return first + out
 
 
 def find_tuning(table: ParamTable, folder: Path, device_name: str) -> Path | None:

@@ -22,9 +22,6 @@ Outputs (:func:`write_outputs`), written all or nothing (staged, then moved into
 """
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -34,7 +31,7 @@ import numpy as np
 
 from . import constants as C
 from .errors import InputError
-from .io import write_json
+from .io import staged_outputs, write_json
 from .lie import SE3
 from .opencl import Runtime
 from .pyramid import FramePyramid, TrackingReference
@@ -212,9 +209,6 @@ def write_outputs(out_dir: Path, records: list[FrameRecord], sequence, run_info:
     from . import plots
     from .evaluate import evaluate_trajectory, transform_trajectory, write_tum_trajectory
 
-    out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"output folder {out_dir} exists and is not a folder")
     stamps = np.array([r.timestamp for r in records])
     poses = np.array([r.pose.to_tum() for r in records])
     summary = _summary(records, wall_s)
@@ -234,10 +228,7 @@ def write_outputs(out_dir: Path, records: list[FrameRecord], sequence, run_info:
                      "ground truth": gt[ok][:, :3]}
     stats = {"run": run_info, "summary": summary, "frames": [r.as_json() for r in records]}
 
-    created = not out_dir.exists()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=".lsdflow-outputs.", suffix=".tmp", dir=out_dir))
-    try:
+    with staged_outputs(out_dir) as stage:
         write_tum_trajectory(stage / "trajectory.txt", stamps, poses)
         plots.plot_series(stage / "tracking_ms.png", [r.index for r in records],
                           {"track_ms": [r.track_ms for r in records]},
@@ -246,12 +237,4 @@ def write_outputs(out_dir: Path, records: list[FrameRecord], sequence, run_info:
         if ev is not None:
             write_json(stage / "eval.json", ev)
         write_json(stage / "stats.json", stats)
-        for f in sorted(stage.iterdir()):
-            os.replace(f, out_dir / f.name)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        if created:
-            shutil.rmtree(out_dir, ignore_errors=True)
-        raise
-    shutil.rmtree(stage, ignore_errors=True)
     return result

@@ -298,7 +298,7 @@ def test_python_m_host_help():
 
 def test_run_on_a_synthetic_sequence_writes_all_outputs_with_small_ate(synth_seq, tmp_path):
     out = tmp_path / "out"
-    assert run(synth_seq, out) == 0
+    assert run(synth_seq, out, "--depth-source", "dataset") == 0
     assert sorted(p.name for p in out.iterdir()) == [
         "eval.json", "stats.json", "tracking_ms.png", "trajectory.png", "trajectory.txt"]
     lines = [ln for ln in (out / "trajectory.txt").read_text().splitlines() if not ln.startswith("#")]

@@ -29,7 +29,8 @@ ATE_RMSE_BOUND_M = 0.010
 @pytest.fixture(scope="module")
 def run_dir(tum_xyz: Path, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("fr1xyz") / "run"
-    rc = main(["run", str(tum_xyz), "--out", str(out), "--camera", "tum1", "--quiet"])
+    rc = main(["run", str(tum_xyz), "--out", str(out), "--camera", "tum1", "--depth-source",
+               "dataset", "--quiet"])
     assert rc == 0
     return out
 
