@@ -14,7 +14,9 @@
  *   - comparisons give a mask (nonzero where true, 0 where false); combine masks with & and |
  *     (never && or ||, which vectors do not have) and use them only through select() or VMASK01;
  *     flags that travel in channels are plain 0/1 ints, turned back into masks with (x != 0);
- *   - VLOADN(N, p) / VSTOREN(N, v, p) read / write N consecutive scalars at p;
+ *   - VLOADN(N, p) / VSTOREN(N, v, p) read / write N consecutive scalars at p (any alignment,
+ *     any address space);
+ *   - VSEL(a, b, m) is select(a, b, m); VISNAN / VISINF are isnan / isinf;
  *   - VCONVERTN(int, N, x) converts lane-wise (convert_int8(x), or convert_int(x) for one lane).
  */
 #ifndef LSD_COMMON_VECTOR_H
@@ -38,16 +40,48 @@
 #define LSD_VSUF_16 16
 #define LSD_VSUF(n) LSD_CAT(LSD_VSUF_, n)
 
+/* Vector loads and stores of n consecutive scalars at any address (any alignment), like vloadN /
+ * vstoreN. They go through packed structs, which every OpenCL C compiler turns into plain
+ * unaligned vector moves, instead of vloadN / vstoreN, which PoCL 3.0 compiles into calls to its
+ * kernel library (measured: 3-4x slower, and on the hot paths of every stage). One overloaded
+ * inline function per element type and address space (OpenCL 1.2 has no generic pointers). */
+#define LSD_PACKED(t, n) LSD_CAT(LSD_CAT(lsd_packed_, t), n)
+#define LSD_ACCESSORS_AS(t, n, as)                                                               \
+    static inline __attribute__((overloadable)) LSD_CAT(t, n)                                   \
+        LSD_CAT(lsd_vload, n)(as const t *ptr) { return ((as const LSD_PACKED(t, n) *)ptr)->lsd_lanes; } \
+    static inline __attribute__((overloadable)) void                                           \
+        LSD_CAT(lsd_vstore, n)(const LSD_CAT(t, n) val, as t *ptr) { ((as LSD_PACKED(t, n) *)ptr)->lsd_lanes = val; }
+#if defined(__opencl_c_generic_address_space) || \
+    (defined(__OPENCL_C_VERSION__) && __OPENCL_C_VERSION__ == 200)
+/* with generic address spaces, an unqualified pointer parameter is a generic pointer */
+#define LSD_ACCESSORS_GENERIC(t, n) LSD_ACCESSORS_AS(t, n, __generic)
+#else
+#define LSD_ACCESSORS_GENERIC(t, n)
+#endif
+#define LSD_ACCESSORS_N(t, n)                                                                    \
+    typedef struct __attribute__((packed)) { LSD_CAT(t, n) lsd_lanes; } LSD_PACKED(t, n);         \
+    LSD_ACCESSORS_AS(t, n, __global)                                                             \
+    LSD_ACCESSORS_AS(t, n, __local)                                                              \
+    LSD_ACCESSORS_AS(t, n, __private)                                                            \
+    LSD_ACCESSORS_GENERIC(t, n)
+#define LSD_ACCESSORS(t)                                                                         \
+    LSD_ACCESSORS_N(t, 2) LSD_ACCESSORS_N(t, 4) LSD_ACCESSORS_N(t, 8) LSD_ACCESSORS_N(t, 16)
+LSD_ACCESSORS(float)
+LSD_ACCESSORS(int)
+LSD_ACCESSORS(uint)
+LSD_ACCESSORS(ushort)
+LSD_ACCESSORS(uchar)
+
 #define LSD_VLOAD_1(p) ((p)[0])
-#define LSD_VLOAD_2(p) vload2(0, (p))
-#define LSD_VLOAD_4(p) vload4(0, (p))
-#define LSD_VLOAD_8(p) vload8(0, (p))
-#define LSD_VLOAD_16(p) vload16(0, (p))
+#define LSD_VLOAD_2(p) lsd_vload2(p)
+#define LSD_VLOAD_4(p) lsd_vload4(p)
+#define LSD_VLOAD_8(p) lsd_vload8(p)
+#define LSD_VLOAD_16(p) lsd_vload16(p)
 #define LSD_VSTORE_1(v, p) ((p)[0] = (v))
-#define LSD_VSTORE_2(v, p) vstore2((v), 0, (p))
-#define LSD_VSTORE_4(v, p) vstore4((v), 0, (p))
-#define LSD_VSTORE_8(v, p) vstore8((v), 0, (p))
-#define LSD_VSTORE_16(v, p) vstore16((v), 0, (p))
+#define LSD_VSTORE_2(v, p) lsd_vstore2((v), (p))
+#define LSD_VSTORE_4(v, p) lsd_vstore4((v), (p))
+#define LSD_VSTORE_8(v, p) lsd_vstore8((v), (p))
+#define LSD_VSTORE_16(v, p) lsd_vstore16((v), (p))
 
 /* VTYPEN(float, 8) is float8; VTYPEN(float, 1) is float */
 #define VTYPEN(t, n) LSD_CAT(t, LSD_VSUF(n))
@@ -67,8 +101,16 @@ typedef VTYPE(uint) vuint;
 typedef VTYPE(ushort) vushort;
 typedef VTYPE(uchar) vuchar;
 
+/* select(a, b, m) written as the ternary operator m ? b : a, which has the same meaning for
+ * scalars and vectors (OpenCL C 6.3.i: per lane, by the mask's sign bit) and which compilers
+ * inline; PoCL 3.0 turns select() into a library call (measured). Use it everywhere. */
+#define VSEL(a, b, m) ((m) ? (b) : (a))
+/* isnan / isinf as comparisons (same masks; inlined) */
+#define VISNAN(x) ((x) != (x))
+#define VISINF(x) (((x) == INFINITY) | ((x) == -INFINITY))
+
 /* a mask (nonzero = true) as 0 / 1 per lane */
-#define VMASK01(m) select((vint)0, (vint)1, (m))
+#define VMASK01(m) VSEL((vint)0, (vint)1, (m))
 
 #define VLANE_LOOP(l) for (int l = 0; l < LSD_VEC; ++l)
 

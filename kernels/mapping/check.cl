@@ -96,7 +96,7 @@ static inline void map_check_push(__local map_check_state *s, const int row, con
     const vfloat mag = sqrt(gxh * gxh + gyh * gyh);
     const vint x = map_check_lane_x(x0);
     const vint border = (x < 1) | (x > (vint)(w - 2)) | ((vint)my < 1) | ((vint)my > (vint)(h - 2));
-    VSTORE(select(mag, (vfloat)0.0f, border),
+    VSTORE(VSEL(mag, (vfloat)0.0f, border),
            s->mag[(row + 2) % MAP_CHECK_MROWS] + MAP_CHECK_PAD + x0);
 }
 
@@ -119,7 +119,7 @@ static inline void map_check_emit(__local map_check_state *s, const int row, con
         __local const float *mr =
             s->mag[(yy + MAP_CHECK_MROWS) % MAP_CHECK_MROWS] + MAP_CHECK_PAD + x0;
         for (int dx = -1; dx <= 1; ++dx)
-            m = fmax(m, select(VLOAD(mr + dx), (vfloat)0.0f, row_out));
+            m = fmax(m, VSEL(VLOAD(mr + dx), (vfloat)0.0f, row_out));
     }
     /* raw central differences */
     __local const float *mid = s->intensity[row % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
@@ -131,9 +131,9 @@ static inline void map_check_emit(__local map_check_state *s, const int row, con
 
     const map_hyp hy = s->hyp[row % MAP_CHECK_HROWS][bx];
     out->h = hy;
-    out->maxgrad = select(m, (vfloat)0.0f, border);
-    out->gx = select(gx, (vfloat)0.0f, border);
-    out->gy = select(gy, (vfloat)0.0f, border);
+    out->maxgrad = VSEL(m, (vfloat)0.0f, border);
+    out->gx = VSEL(gx, (vfloat)0.0f, border);
+    out->gy = VSEL(gy, (vfloat)0.0f, border);
 
     /* dispatch, lowest priority first, each rule overriding the ones below it */
     const vint pass = ((vint)u.observe == 0) | (x < 3) | (x >= (vint)(w - 3)) | (yv < 3) |
@@ -149,14 +149,14 @@ static inline void map_check_emit(__local map_check_state *s, const int row, con
     const vint valid = hy.valid != 0;
     const vint low_grad = out->maxgrad < LSD_MIN_USE_GRAD;
     const vint due = (VCONVERT(int, hy.next_stereo) - (vint)(int)u.ref_id) >= 1;
-    vint act = select((vint)MAP_ACT_CREATE, (vint)MAP_ACT_UPDATE, valid);
-    act = select(act, (vint)MAP_ACT_SKIP_TRACKING,
+    vint act = VSEL((vint)MAP_ACT_CREATE, (vint)MAP_ACT_UPDATE, valid);
+    act = VSEL(act, (vint)MAP_ACT_SKIP_TRACKING,
                  ((vint)u.use_tracking_flags != 0) & (VLOAD(tf) == 0));
-    act = select(act, (vint)MAP_ACT_SKIP_GOOD, valid & ((vint)u.reactivated == 0) & due);
-    act = select(act, (vint)MAP_ACT_SKIP_BLACKLIST, hy.blacklisted < LSD_MIN_BLACKLIST);
-    act = select(act, (vint)MAP_ACT_SKIP_GRAD, low_grad);
-    act = select(act, (vint)MAP_ACT_INVALIDATE, valid & low_grad);
-    act = select(act, (vint)MAP_ACT_PASS, pass);
+    act = VSEL(act, (vint)MAP_ACT_SKIP_GOOD, valid & ((vint)u.reactivated == 0) & due);
+    act = VSEL(act, (vint)MAP_ACT_SKIP_BLACKLIST, hy.blacklisted < LSD_MIN_BLACKLIST);
+    act = VSEL(act, (vint)MAP_ACT_SKIP_GRAD, low_grad);
+    act = VSEL(act, (vint)MAP_ACT_INVALIDATE, valid & low_grad);
+    act = VSEL(act, (vint)MAP_ACT_PASS, pass);
     out->action = act;
 }
 

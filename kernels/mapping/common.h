@@ -95,7 +95,7 @@ static inline float map_unzero(const float v)
 static inline vfloat map_unzero_v(const vfloat v)
 {
     const vfloat eps = (vfloat)LSD_DIVISION_EPS;
-    return select(select(v, eps, v < eps), select(v, -eps, v > -eps), v < 0.0f);
+    return VSEL(VSEL(v, eps, v < eps), VSEL(v, -eps, v > -eps), v < 0.0f);
 }
 
 /* Bilinear interpolation as LSD-SLAM does it (x, y >= 0; (x, y) and (x + 1, y + 1) in the image):

@@ -96,9 +96,9 @@ static inline void map_depth_block(const map_epl e, const map_match *m, const in
     const vfloat d_post = gqt / (gqt - gqq);
     const vfloat E_pre = (E - (2.0f * d_pre) * gpt) - ((gpp - gpt) * d_pre) * d_pre;
     const vfloat E_post = (E + (2.0f * d_post) * gqt) + ((gqq - gqt) * d_post) * d_post;
-    bx = select(select(bx, bx + d_post * e.sx, do_post), bx - d_pre * e.sx, do_pre);
-    by = select(select(by, by + d_post * e.sy, do_post), by - d_pre * e.sy, do_pre);
-    E = select(select(E, E_post, do_post), E_pre, do_pre);
+    bx = VSEL(VSEL(bx, bx + d_post * e.sx, do_post), bx - d_pre * e.sx, do_pre);
+    by = VSEL(VSEL(by, by + d_post * e.sy, do_post), by - d_pre * e.sy, do_pre);
+    E = VSEL(VSEL(E, E_post, do_post), E_pre, do_pre);
     const vint did_subpixel = do_pre | do_post;
 
     /* 4: the error against the gradient along the line */
@@ -120,8 +120,8 @@ static inline void map_depth_block(const map_epl e, const map_match *m, const in
     const vfloat rho_y = (dot1 - old_y * dot2) / nom_y;
     const vfloat alpha_y = ((e.sy * u.fyi) * (dot1 * u.t2 - dot2 * u.t1)) / (nom_y * nom_y);
     const vint horizontal = e.sx * e.sx > e.sy * e.sy;
-    const vfloat rho = select(rho_y, rho_x, horizontal);
-    const vfloat alpha = select(alpha_y, alpha_x, horizontal);
+    const vfloat rho = VSEL(rho_y, rho_x, horizontal);
+    const vfloat alpha = VSEL(alpha_y, alpha_x, horizontal);
 
     /* 6: observation variance */
     const vfloat photo = (4.0f * LSD_CAMERA_PIXEL_NOISE2) / (e.grad_along + LSD_DIVISION_EPS);
@@ -130,24 +130,24 @@ static inline void map_depth_block(const map_epl e, const map_match *m, const in
     const vfloat giy = 0.5f * e.gy;
     vfloat geo = (gix * e.epx + giy * e.epy) + LSD_DIVISION_EPS;
     geo = ((tau * tau) * (gix * gix + giy * giy)) / (geo * geo);
-    const vfloat disc = select((vfloat)0.5f, (vfloat)0.05f, did_subpixel);
+    const vfloat disc = VSEL((vfloat)0.5f, (vfloat)0.05f, did_subpixel);
     const vfloat var_obs = (alpha * alpha) * (((disc * e.lambda) * e.lambda + geo) + photo);
 
     /* 7: the code, first failing test first */
     vint code = (vint)MAP_CODE_OK;
-    code = select(code, (vint)MAP_CODE_NOT_FOUND, not_found_after);
-    code = select(code, (vint)MAP_CODE_FAILED, failed);
-    code = select(code, (vint)MAP_CODE_NOT_FOUND, not_found);
-    code = select(e.code, code, scan);
+    code = VSEL(code, (vint)MAP_CODE_NOT_FOUND, not_found_after);
+    code = VSEL(code, (vint)MAP_CODE_FAILED, failed);
+    code = VSEL(code, (vint)MAP_CODE_NOT_FOUND, not_found);
+    code = VSEL(e.code, code, scan);
     const vint ok = code == MAP_CODE_OK;
     o->h = e.h;
     o->maxgrad = e.maxgrad;
     o->action = e.action;
     o->code = code;
-    o->rho = select((vfloat)0.0f, rho, ok);
-    o->var_obs = select((vfloat)0.0f, var_obs, ok);
+    o->rho = VSEL((vfloat)0.0f, rho, ok);
+    o->var_obs = VSEL((vfloat)0.0f, var_obs, ok);
     o->epl_length = e.epl_length;
-    o->steps = select((vint)0, VLOAD(a_n), scan);
+    o->steps = VSEL((vint)0, VLOAD(a_n), scan);
 }
 
 #ifndef LSD_FUNCTIONS_ONLY

@@ -54,8 +54,8 @@ static inline vint map_epl_lane_x(const int x0)
 static inline void map_epl_fail(vint *code, vint *pending, const vint cond, const int failure)
 {
     const vint f = *pending & cond;
-    *code = select(*code, (vint)failure, f);
-    *pending = select(*pending, (vint)0, f);
+    *code = VSEL(*code, (vint)failure, f);
+    *pending = VSEL(*pending, (vint)0, f);
 }
 
 /* mask: (x, y) is not strictly inside the sampling box (lo, hx) x (lo, hy) */
@@ -96,12 +96,12 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     const vfloat xf = VCONVERT(float, map_epl_lane_x(x0));
     const vfloat yf = (vfloat)(float)row;
     vint pending = (c.action == MAP_ACT_CREATE) | (c.action == MAP_ACT_UPDATE);
-    vint code = select((vint)MAP_CODE_NONE, (vint)MAP_CODE_SCAN, pending);
+    vint code = VSEL((vint)MAP_CODE_NONE, (vint)MAP_CODE_SCAN, pending);
 
     /* 1. makeAndCheckEPL */
     vfloat epx = -u.fx * u.c0 + u.c2 * (xf - u.cx);
     vfloat epy = -u.fy * u.c1 + u.c2 * (yf - u.cy);
-    map_epl_fail(&code, &pending, isnan(epx + epy), MAP_CODE_EPL);
+    map_epl_fail(&code, &pending, VISNAN(epx + epy), MAP_CODE_EPL);
     const vfloat lsq = epx * epx + epy * epy;
     map_epl_fail(&code, &pending, lsq < LSD_MIN_EPL_LENGTH_SQUARED, MAP_CODE_EPL);
     vfloat g = c.gx * epx + c.gy * epy;
@@ -118,11 +118,11 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     const vfloat sv = sqrt(c.h.svar);
     vfloat mn = c.h.sidepth - sv * LSD_STEREO_EPL_VAR_FAC;
     vfloat mx = c.h.sidepth + sv * LSD_STEREO_EPL_VAR_FAC;
-    mn = select(mn, (vfloat)0.0f, mn < 0.0f);
-    mx = select(mx, (vfloat)20.0f, mx > 20.0f);
-    mn = select(mn, (vfloat)0.0f, create);
-    mx = select(mx, (vfloat)20.0f, create);
-    const vfloat prior = select(c.h.sidepth, (vfloat)1.0f, create);
+    mn = VSEL(mn, (vfloat)0.0f, mn < 0.0f);
+    mx = VSEL(mx, (vfloat)20.0f, mx > 20.0f);
+    mn = VSEL(mn, (vfloat)0.0f, create);
+    mx = VSEL(mx, (vfloat)20.0f, create);
+    const vfloat prior = VSEL(c.h.sidepth, (vfloat)1.0f, create);
 
     /* 3. point at infinity and rescale factor */
     const vfloat q0 = u.fxi * xf + u.cxi;
@@ -177,7 +177,7 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     vfloat pc0 = pinf0 + u.kt0 * mx;
     vfloat pc1 = pinf1 + u.kt1 * mx;
     vfloat pc2 = pinf2 + u.kt2 * mx;
-    mx = select(mx, (0.001f - pinf2) / u.kt2, pc2 < 0.001f);
+    mx = VSEL(mx, (0.001f - pinf2) / u.kt2, pc2 < 0.001f);
     pc0 = pinf0 + u.kt0 * mx;
     pc1 = pinf1 + u.kt1 * mx;
     pc2 = pinf2 + u.kt2 * mx;
@@ -189,16 +189,16 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     map_epl_fail(&code, &pending, (pf2 < 0.001f) | (mx < mn), MAP_CODE_OOB);
     vfloat pfx = pf0 / pf2;
     vfloat pfy = pf1 / pf2;
-    map_epl_fail(&code, &pending, isnan(pfx + pcx), MAP_CODE_ARITH);
+    map_epl_fail(&code, &pending, VISNAN(pfx + pcx), MAP_CODE_ARITH);
 
     /* 7. length, crop, unit step, extension, padding */
     vfloat incx = pcx - pfx;
     vfloat incy = pcy - pfy;
     const vfloat len = sqrt(incx * incx + incy * incy);
-    map_epl_fail(&code, &pending, (!(len > 0.0f)) | isinf(len), MAP_CODE_ARITH);
+    map_epl_fail(&code, &pending, (!(len > 0.0f)) | VISINF(len), MAP_CODE_ARITH);
     const vint crop = len > LSD_MAX_EPL_LENGTH_CROP;
-    pcx = select(pcx, pfx + incx * LSD_MAX_EPL_LENGTH_CROP / len, crop);
-    pcy = select(pcy, pfy + incy * LSD_MAX_EPL_LENGTH_CROP / len, crop);
+    pcx = VSEL(pcx, pfx + incx * LSD_MAX_EPL_LENGTH_CROP / len, crop);
+    pcy = VSEL(pcy, pfy + incy * LSD_MAX_EPL_LENGTH_CROP / len, crop);
     const vfloat step = LSD_GRADIENT_SAMPLE_DIST / len;
     incx = incx * step;
     incy = incy * step;
@@ -208,10 +208,10 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     pcy = pcy + incy;
     const vint short_segment = len < LSD_MIN_EPL_LENGTH_CROP;
     const vfloat pad = (LSD_MIN_EPL_LENGTH_CROP - len) / 2.0f;
-    pfx = select(pfx, pfx - incx * pad, short_segment);
-    pfy = select(pfy, pfy - incy * pad, short_segment);
-    pcx = select(pcx, pcx + incx * pad, short_segment);
-    pcy = select(pcy, pcy + incy * pad, short_segment);
+    pfx = VSEL(pfx, pfx - incx * pad, short_segment);
+    pfy = VSEL(pfy, pfy - incy * pad, short_segment);
+    pcx = VSEL(pcx, pcx + incx * pad, short_segment);
+    pcy = VSEL(pcy, pcy + incy * pad, short_segment);
 
     /* 8. both ends inside the sampling box; the near end slides back onto it */
     const float lo = (float)LSD_SAMPLE_POINT_TO_BORDER;
@@ -221,14 +221,14 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     const vint close_out = map_epl_outside(pcx, pcy, lo, hx, hy);
     const vint xlo = pcx <= lo;
     const vint xs = xlo | (pcx >= hx);
-    const vfloat tx = select((hx - pcx) / incx, (lo - pcx) / incx, xlo);
-    pcx = select(pcx, pcx + tx * incx, xs); /* tx, xs come from the old pcx */
-    pcy = select(pcy, pcy + tx * incy, xs);
+    const vfloat tx = VSEL((hx - pcx) / incx, (lo - pcx) / incx, xlo);
+    pcx = VSEL(pcx, pcx + tx * incx, xs); /* tx, xs come from the old pcx */
+    pcy = VSEL(pcy, pcy + tx * incy, xs);
     const vint ylo = pcy <= lo;
     const vint ys = ylo | (pcy >= hy);
-    const vfloat ty = select((hy - pcy) / incy, (lo - pcy) / incy, ylo);
-    pcx = select(pcx, pcx + ty * incx, ys); /* ty, ys come from the old pcy */
-    pcy = select(pcy, pcy + ty * incy, ys);
+    const vfloat ty = VSEL((hy - pcy) / incy, (lo - pcy) / incy, ylo);
+    pcx = VSEL(pcx, pcx + ty * incx, ys); /* ty, ys come from the old pcy */
+    pcy = VSEL(pcy, pcy + ty * incy, ys);
     const vfloat fx = pcx - pfx;
     const vfloat fy = pcy - pfy;
     const vfloat new_len = sqrt(fx * fx + fy * fy);
@@ -272,13 +272,13 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     e->gy = c.gy;
     e->action = c.action;
     e->code = code;
-    e->epx = select(zero, epx, scan);
-    e->epy = select(zero, epy, scan);
-    e->lambda = select(zero, lambda, scan);
-    e->epl_length = select(zero, len, scan);
-    e->sx = select(zero, incx, scan);
-    e->sy = select(zero, incy, scan);
-    e->grad_along = select(zero, grad, scan);
+    e->epx = VSEL(zero, epx, scan);
+    e->epy = VSEL(zero, epy, scan);
+    e->lambda = VSEL(zero, lambda, scan);
+    e->epl_length = VSEL(zero, len, scan);
+    e->sx = VSEL(zero, incx, scan);
+    e->sy = VSEL(zero, incy, scan);
+    e->grad_along = VSEL(zero, grad, scan);
 
     float jpx[LSD_VEC], jpy[LSD_VEC], jsx[LSD_VEC], jsy[LSD_VEC];
     int jn[LSD_VEC];
@@ -286,7 +286,7 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     VSTORE(pfy, jpy);
     VSTORE(incx, jsx);
     VSTORE(incy, jsy);
-    VSTORE(select((vint)0, n, scan), jn);
+    VSTORE(VSEL((vint)0, n, scan), jn);
     VLANE_LOOP(l) {
         const int on = jn[l] > 0;
         jobs[l].px = on ? jpx[l] : 0.0f;

@@ -143,23 +143,23 @@ static inline void map_fill_emit(__local const map_fill_state *st, const int row
         for (int dx = -2; dx <= 2; ++dx) {
             const vint m = VLOAD(st->valid + base + dx) != 0;
             const vfloat var = VLOAD(st->var + base + dx);
-            vsum += select((vint)0, VLOAD(st->validity + base + dx), m);
-            sum_d = select(sum_d, sum_d + VLOAD(st->idepth + base + dx) / var, m);
-            sum_w = select(sum_w, sum_w + 1.0f / var, m);
+            vsum += VSEL((vint)0, VLOAD(st->validity + base + dx), m);
+            sum_d = VSEL(sum_d, sum_d + VLOAD(st->idepth + base + dx) / var, m);
+            sum_w = VSEL(sum_w, sum_w + 1.0f / var, m);
         }
     }
     const vint fill = candidate & (((out->h.blacklisted >= LSD_MIN_BLACKLIST) &
                                     (vsum > LSD_VAL_SUM_MIN_FOR_CREATE)) |
                                    (vsum > LSD_VAL_SUM_MIN_FOR_UNBLACKLIST));
-    out->h.valid = select(out->h.valid, (vint)1, fill);
-    out->h.blacklisted = select(out->h.blacklisted, (vint)0, fill);
-    out->h.validity = select(out->h.validity, (vint)0, fill);
-    out->h.opcode = select(out->h.opcode, out->h.opcode | MAP_OP_FILLED, fill);
-    out->h.next_stereo = select(out->h.next_stereo, (vfloat)0.0f, fill);
-    out->h.idepth = select(out->h.idepth, map_unzero_v(sum_d / sum_w), fill);
-    out->h.var = select(out->h.var, (vfloat)LSD_VAR_RANDOM_INIT_INITIAL, fill);
-    out->h.sidepth = select(out->h.sidepth, (vfloat)-1.0f, fill);
-    out->h.svar = select(out->h.svar, (vfloat)-1.0f, fill);
+    out->h.valid = VSEL(out->h.valid, (vint)1, fill);
+    out->h.blacklisted = VSEL(out->h.blacklisted, (vint)0, fill);
+    out->h.validity = VSEL(out->h.validity, (vint)0, fill);
+    out->h.opcode = VSEL(out->h.opcode, out->h.opcode | MAP_OP_FILLED, fill);
+    out->h.next_stereo = VSEL(out->h.next_stereo, (vfloat)0.0f, fill);
+    out->h.idepth = VSEL(out->h.idepth, map_unzero_v(sum_d / sum_w), fill);
+    out->h.var = VSEL(out->h.var, (vfloat)LSD_VAR_RANDOM_INIT_INITIAL, fill);
+    out->h.sidepth = VSEL(out->h.sidepth, (vfloat)-1.0f, fill);
+    out->h.svar = VSEL(out->h.svar, (vfloat)-1.0f, fill);
 }
 
 #ifndef LSD_FUNCTIONS_ONLY

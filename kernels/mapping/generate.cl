@@ -47,8 +47,8 @@ static inline void map_generate_positions(const map_job job, const int g, map_po
     const fvfloat t = VLOADN(MAP_FU, offset);
     const fvint v = VLOADN(MAP_FU, valid);
     const fvint pad = v == 0;
-    pts->x = select(job.px + t * job.sx, (fvfloat)job.px, pad);
-    pts->y = select(job.py + t * job.sy, (fvfloat)job.py, pad);
+    pts->x = VSEL(job.px + t * job.sx, (fvfloat)job.px, pad);
+    pts->y = VSEL(job.py + t * job.sy, (fvfloat)job.py, pad);
     pts->valid = v;
 }
 

@@ -63,7 +63,7 @@ static inline void map_integrate_block(const map_obs o, const map_update u, cons
     const vint too_uncertain = o.var_obs > LSD_MAX_VAR;
     const vint c_var = create & success & too_uncertain;
     const vint c_new = create & success & (too_uncertain == 0);
-    const vint c_op = select(select(select((vint)MAP_OP_CREATED, (vint)MAP_OP_CREATE_VAR, c_var),
+    const vint c_op = VSEL(VSEL(VSEL((vint)MAP_OP_CREATED, (vint)MAP_OP_CREATE_VAR, c_var),
                                     (vint)MAP_OP_CREATE_OOB + (MAP_CODE_OOB - code), failed),
                              (vint)MAP_OP_CREATE_EPL, no_line);
 
@@ -72,7 +72,7 @@ static inline void map_integrate_block(const map_obs o, const map_update u, cons
     const vfloat var_up = h.var * LSD_FAIL_VAR_INC_FAC;
     const vint var_out = var_up > LSD_MAX_VAR;
     const vint dec = h.validity - LSD_VALIDITY_COUNTER_DEC;
-    const vint validity_fail = select(dec, (vint)0, dec < 0);
+    const vint validity_fail = VSEL(dec, (vint)0, dec < 0);
 
     /* --- update: success ------------------------------------------------------------------- */
     const vfloat diff = o.rho - h.sidepth;
@@ -83,16 +83,16 @@ static inline void map_integrate_block(const map_obs o, const map_update u, cons
     const vfloat w = o.var_obs / (o.var_obs + idv);
     const vfloat idepth_fused = map_unzero_v((1.0f - w) * o.rho + w * h.idepth);
     idv = idv * w;
-    const vfloat var_fused = select(h.var, idv, idv < h.var);
+    const vfloat var_fused = VSEL(h.var, idv, idv < h.var);
     const vint inc5 = h.validity + LSD_VALIDITY_COUNTER_INC;
     const vfloat cap = LSD_VALIDITY_COUNTER_MAX +
                        (o.maxgrad * LSD_VALIDITY_COUNTER_MAX_VARIABLE) / 255.0f;
-    const vint validity_fused = select(inc5, VCONVERT(int, cap), VCONVERT(float, inc5) > cap);
+    const vint validity_fused = VSEL(inc5, VCONVERT(int, cap), VCONVERT(float, inc5) > cap);
     vfloat inc = inc_base + VCONVERT(float, VCONVERT(int, o.epl_length * 10000.0f) % 2);
-    inc = select(inc, inc * 3.0f, o.epl_length < 1.5f);
-    const vfloat next_fused = select(h.next_stereo, u.ref_id + inc,
+    inc = VSEL(inc, inc * 3.0f, o.epl_length < 1.5f);
+    const vfloat next_fused = VSEL(h.next_stereo, u.ref_id + inc,
                                      o.epl_length < LSD_MIN_EPL_LENGTH_CROP);
-    const vint u_op = select(select(select((vint)MAP_OP_UPDATED, (vint)MAP_OP_UPDATE_INCONSISTENT,
+    const vint u_op = VSEL(VSEL(VSEL((vint)MAP_OP_UPDATED, (vint)MAP_OP_UPDATE_INCONSISTENT,
                                            inconsistent),
                                     (vint)MAP_OP_UPDATE_OOB + (MAP_CODE_OOB - code), failed),
                              (vint)MAP_OP_UPDATE_EPL, no_line);
@@ -101,31 +101,31 @@ static inline void map_integrate_block(const map_obs o, const map_update u, cons
     const vint invalidate = act == MAP_ACT_INVALIDATE;
     const vint skip = (act >= MAP_ACT_SKIP_GRAD) & (act <= MAP_ACT_SKIP_TRACKING);
     vint op = (vint)MAP_OP_NONE;
-    op = select(op, (vint)MAP_OP_INVALIDATED, invalidate);
-    op = select(op, (vint)MAP_OP_SKIP_GRAD + (act - MAP_ACT_SKIP_GRAD), skip);
-    op = select(op, c_op, create);
-    op = select(op, u_op, update);
+    op = VSEL(op, (vint)MAP_OP_INVALIDATED, invalidate);
+    op = VSEL(op, (vint)MAP_OP_SKIP_GRAD + (act - MAP_ACT_SKIP_GRAD), skip);
+    op = VSEL(op, c_op, create);
+    op = VSEL(op, u_op, update);
 
     const vint removed = invalidate | ((u_fail | u_incons) & var_out);
-    vint valid = select(h.valid, (vint)0, removed);
-    valid = select(valid, (vint)1, c_new);
+    vint valid = VSEL(h.valid, (vint)0, removed);
+    valid = VSEL(valid, (vint)1, c_new);
 
     vint blacklisted = h.blacklisted - VMASK01(c_blacklist | (u_fail & var_out));
-    blacklisted = select(blacklisted, (vint)0, c_new);
+    blacklisted = VSEL(blacklisted, (vint)0, c_new);
 
-    vint validity = select(h.validity, validity_fail, u_fail);
-    validity = select(validity, validity_fused, u_fuse);
-    validity = select(validity, (vint)LSD_VALIDITY_COUNTER_INITIAL_OBSERVE, c_new);
+    vint validity = VSEL(h.validity, validity_fail, u_fail);
+    validity = VSEL(validity, validity_fused, u_fuse);
+    validity = VSEL(validity, (vint)LSD_VALIDITY_COUNTER_INITIAL_OBSERVE, c_new);
 
-    vfloat next_stereo = select(h.next_stereo, (vfloat)0.0f, u_fail | c_new);
-    next_stereo = select(next_stereo, next_fused, u_fuse);
+    vfloat next_stereo = VSEL(h.next_stereo, (vfloat)0.0f, u_fail | c_new);
+    next_stereo = VSEL(next_stereo, next_fused, u_fuse);
 
-    vfloat var = select(h.var, var_up, u_fail | u_incons);
-    var = select(var, var_fused, u_fuse);
-    var = select(var, o.var_obs, c_new);
+    vfloat var = VSEL(h.var, var_up, u_fail | u_incons);
+    var = VSEL(var, var_fused, u_fuse);
+    var = VSEL(var, o.var_obs, c_new);
 
-    vfloat idepth = select(h.idepth, idepth_fused, u_fuse);
-    idepth = select(idepth, map_unzero_v(o.rho), c_new);
+    vfloat idepth = VSEL(h.idepth, idepth_fused, u_fuse);
+    idepth = VSEL(idepth, map_unzero_v(o.rho), c_new);
 
     out->h.valid = valid;
     out->h.blacklisted = blacklisted;
@@ -134,8 +134,8 @@ static inline void map_integrate_block(const map_obs o, const map_update u, cons
     out->h.next_stereo = next_stereo;
     out->h.idepth = idepth;
     out->h.var = var;
-    out->h.sidepth = select(h.sidepth, (vfloat)-1.0f, c_new);
-    out->h.svar = select(h.svar, (vfloat)-1.0f, c_new);
+    out->h.sidepth = VSEL(h.sidepth, (vfloat)-1.0f, c_new);
+    out->h.svar = VSEL(h.svar, (vfloat)-1.0f, c_new);
     out->maxgrad = o.maxgrad;
     out->steps = o.steps;
 }

@@ -58,8 +58,8 @@ static inline void map_pack_block(const map_px p, const size_t i0,
     const vint valid = p.h.valid != 0;
     const vint depth_set = valid & (p.h.sidepth >= MAP_PACK_MIN_SIDEPTH);
     const vint scanned = p.steps > 0;
-    VSTORE(select((vfloat)-1.0f, p.h.sidepth, depth_set), depth_idepth + i0);
-    VSTORE(select((vfloat)-1.0f, p.h.svar, depth_set), depth_var + i0);
+    VSTORE(VSEL((vfloat)-1.0f, p.h.sidepth, depth_set), depth_idepth + i0);
+    VSTORE(VSEL((vfloat)-1.0f, p.h.svar, depth_set), depth_var + i0);
     VSTORE(VLOAD(heat + i0) + VMASK01(scanned), heat + i0);
 
     /* records, one lane at a time */
@@ -103,8 +103,8 @@ static inline void map_pack_block(const map_px p, const size_t i0,
 
     /* float sums, sequential in pixel order */
     float sv[LSD_VEC], ss[LSD_VEC];
-    VSTORE(select((vfloat)0.0f, p.h.sidepth, valid), sv);
-    VSTORE(select((vfloat)0.0f, p.h.sidepth, depth_set), ss);
+    VSTORE(VSEL((vfloat)0.0f, p.h.sidepth, valid), sv);
+    VSTORE(VSEL((vfloat)0.0f, p.h.sidepth, depth_set), ss);
     for (int l = 0; l < LSD_VEC; ++l) {
         acc->sidepth_valid += sv[l];
         acc->sidepth_set += ss[l];

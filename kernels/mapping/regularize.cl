@@ -31,7 +31,9 @@
  *   map_reg_due(r, r1, height, e0, e1, &f, &l)     after input row r is complete: emit rows f..l
  *   map_reg_emit(&st, row, bx, u, &out)            every block of each row due, bx in order
  * Row buffers as in fill.cl: window fields (valid, validity, idepth, var) in a ring of 5 rows
- * with 2 padding cells each side, the other fields in a ring of 3 rows.
+ * with 2 padding cells each side, the other fields in a ring of 3 rows. Each pushed pixel also
+ * stores 1 / (var + d2 REG_DIST_VAR) for the window's six squared distances d2, the same values
+ * the loop would compute, with 6 divisions per pixel instead of 25.
  *
  * Reference : host/reference/mapping/regularize.py. Launcher: host/mapping/regularize.py.
  */
@@ -49,6 +51,14 @@ typedef struct {
     int validity[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
     float idepth[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
     float var[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
+    /* 1 / (var + d2 REG_DIST_VAR) for the window's six squared distances d2 = 0, 1, 2, 4, 5, 8,
+     * computed once per pixel when it is pushed instead of at each of its 25 uses (same value) */
+    float ivar0[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
+    float ivar1[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
+    float ivar2[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
+    float ivar4[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
+    float ivar5[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
+    float ivar8[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
     /* the other fields of the rows awaiting emission, ring of 3 rows: [slot * MAX_WIDTH + x] */
     int blacklisted[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
     int opcode[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
@@ -72,6 +82,12 @@ static inline void map_reg_init(__local map_reg_state *st, const map_update u)
             st->validity[left] = st->validity[right] = 0;
             st->idepth[left] = st->idepth[right] = 0.0f;
             st->var[left] = st->var[right] = 1.0f;
+            st->ivar0[left] = st->ivar0[right] = 1.0f / (1.0f + 0.0f * LSD_REG_DIST_VAR);
+            st->ivar1[left] = st->ivar1[right] = 1.0f / (1.0f + 1.0f * LSD_REG_DIST_VAR);
+            st->ivar2[left] = st->ivar2[right] = 1.0f / (1.0f + 2.0f * LSD_REG_DIST_VAR);
+            st->ivar4[left] = st->ivar4[right] = 1.0f / (1.0f + 4.0f * LSD_REG_DIST_VAR);
+            st->ivar5[left] = st->ivar5[right] = 1.0f / (1.0f + 5.0f * LSD_REG_DIST_VAR);
+            st->ivar8[left] = st->ivar8[right] = 1.0f / (1.0f + 8.0f * LSD_REG_DIST_VAR);
         }
     }
 }
@@ -87,6 +103,12 @@ static inline void map_reg_push(__local map_reg_state *st, const int row, const 
     VSTORE(p.h.validity, st->validity + wi);
     VSTORE(p.h.idepth, st->idepth + wi);
     VSTORE(p.h.var, st->var + wi);
+    VSTORE(1.0f / (p.h.var + 0.0f * LSD_REG_DIST_VAR), st->ivar0 + wi);
+    VSTORE(1.0f / (p.h.var + 1.0f * LSD_REG_DIST_VAR), st->ivar1 + wi);
+    VSTORE(1.0f / (p.h.var + 2.0f * LSD_REG_DIST_VAR), st->ivar2 + wi);
+    VSTORE(1.0f / (p.h.var + 4.0f * LSD_REG_DIST_VAR), st->ivar4 + wi);
+    VSTORE(1.0f / (p.h.var + 5.0f * LSD_REG_DIST_VAR), st->ivar5 + wi);
+    VSTORE(1.0f / (p.h.var + 8.0f * LSD_REG_DIST_VAR), st->ivar8 + wi);
     VSTORE(p.h.blacklisted, st->blacklisted + ci);
     VSTORE(p.h.opcode, st->opcode + ci);
     VSTORE(p.steps, st->steps + ci);
@@ -169,23 +191,31 @@ static inline void map_reg_emit(__local const map_reg_state *st, const int row, 
             const vint inlier = m & (outlier == 0);
             n_occ += VMASK01(m & outlier & (s_idepth > c_idepth));
             n_not += VMASK01(inlier);
-            val_sum = select(val_sum, val_sum + VCONVERT(float, VLOAD(st->validity + i)), inlier);
-            const float dist = (float)(dx * dx + dy * dy) * LSD_REG_DIST_VAR;
-            const vfloat ivar = 1.0f / (s_var + dist);
-            sum = select(sum, sum + s_idepth * ivar, inlier);
-            sum_ivar = select(sum_ivar, sum_ivar + ivar, inlier);
+            val_sum = VSEL(val_sum, val_sum + VCONVERT(float, VLOAD(st->validity + i)), inlier);
+            /* 1 / (s.var + d2 REG_DIST_VAR), precomputed at push. An if-chain, not a pointer
+             * select: PoCL 3.0 miscompiles selects between __local pointers (measured). */
+            const int d2 = dx * dx + dy * dy;
+            vfloat ivar;
+            if (d2 == 0) ivar = VLOAD(st->ivar0 + i);
+            else if (d2 == 1) ivar = VLOAD(st->ivar1 + i);
+            else if (d2 == 2) ivar = VLOAD(st->ivar2 + i);
+            else if (d2 == 4) ivar = VLOAD(st->ivar4 + i);
+            else if (d2 == 5) ivar = VLOAD(st->ivar5 + i);
+            else ivar = VLOAD(st->ivar8 + i);
+            sum = VSEL(sum, sum + s_idepth * ivar, inlier);
+            sum_ivar = VSEL(sum_ivar, sum_ivar + ivar, inlier);
         }
     }
     const vint removed = centre & (val_sum < (float)LSD_VAL_SUM_MIN_FOR_KEEP);
     const vint kept = centre & (removed == 0);
     const vint occluded = kept & (vint)(u.remove_occlusions ? -1 : 0) & (n_occ > n_not);
     const vint smoothed = kept & (occluded == 0);
-    out->h.valid = select(out->h.valid, (vint)0, removed | occluded);
+    out->h.valid = VSEL(out->h.valid, (vint)0, removed | occluded);
     out->h.blacklisted = out->h.blacklisted - VMASK01(removed);
-    out->h.opcode = out->h.opcode | select((vint)0, (vint)MAP_OP_REG_REMOVED, removed) |
-                    select((vint)0, (vint)MAP_OP_OCCLUDED, occluded);
-    out->h.sidepth = select(out->h.sidepth, map_unzero_v(sum / sum_ivar), smoothed);
-    out->h.svar = select(out->h.svar, 1.0f / sum_ivar, smoothed);
+    out->h.opcode = out->h.opcode | VSEL((vint)0, (vint)MAP_OP_REG_REMOVED, removed) |
+                    VSEL((vint)0, (vint)MAP_OP_OCCLUDED, occluded);
+    out->h.sidepth = VSEL(out->h.sidepth, map_unzero_v(sum / sum_ivar), smoothed);
+    out->h.svar = VSEL(out->h.svar, 1.0f / sum_ivar, smoothed);
 }
 
 #ifndef LSD_FUNCTIONS_ONLY

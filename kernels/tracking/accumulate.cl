@@ -54,7 +54,7 @@ static inline void track_acc_add(vfloat bank[TRACK_NSUM], const track_term t)
     vfloat J[6];
     track_jacobian(t, J);
     UNROLL_LOOP(6)
-    for (int i = 0; i < 6; ++i) J[i] = select((vfloat)0.0f, J[i], inb);
+    for (int i = 0; i < 6; ++i) J[i] = VSEL((vfloat)0.0f, J[i], inb);
     int k = 0;
     UNROLL_LOOP(6)
     for (int i = 0; i < 6; ++i) {
@@ -69,9 +69,9 @@ static inline void track_acc_add(vfloat bank[TRACK_NSUM], const track_term t)
     const vfloat zero = (vfloat)0.0f;
     bank[27] += wr * t.r;
     bank[28] += t.usage;
-    bank[29] += select(zero, one, inb);
-    bank[30] += select(zero, one, inb & good);
-    bank[31] += select(zero, one, inb & ~good);
+    bank[29] += VSEL(zero, one, inb);
+    bank[30] += VSEL(zero, one, inb & good);
+    bank[31] += VSEL(zero, one, inb & ~good);
 }
 
 /* Combine the banks in a fixed order and write this compute unit's sums. */

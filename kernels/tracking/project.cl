@@ -23,13 +23,13 @@ static inline void track_project_block(const track_point p, const lsd_pose T, co
     const vfloat v = cam.fy * (y / z) + cam.cy;
     const vint valid = (p.idepth != 0.0f) & (u > 1.0f) & (v > 1.0f) &
                        (u < (float)(cam.width - 2)) & (v < (float)(cam.height - 2));
-    uv->u = select((vfloat)2.0f, u, valid);
-    uv->v = select((vfloat)2.0f, v, valid);
+    uv->u = VSEL((vfloat)2.0f, u, valid);
+    uv->v = VSEL((vfloat)2.0f, v, valid);
     uv->valid = VMASK01(valid);
-    w->x = select((vfloat)0.0f, x, valid);
-    w->y = select((vfloat)0.0f, y, valid);
-    w->z = select((vfloat)1.0f, z, valid);
-    w->usage = select((vfloat)0.0f, fmin((vfloat)1.0f, p.z / z), valid);
+    w->x = VSEL((vfloat)0.0f, x, valid);
+    w->y = VSEL((vfloat)0.0f, y, valid);
+    w->z = VSEL((vfloat)1.0f, z, valid);
+    w->usage = VSEL((vfloat)0.0f, fmin((vfloat)1.0f, p.z / z), valid);
 }
 
 #ifndef LSD_FUNCTIONS_ONLY

@@ -36,16 +36,16 @@ static inline void track_residual_block(const track_attr a, const track_warped p
     const vfloat drdd = Gx * g0 + Gy * g1;
     const vfloat wp = 1.0f / (LSD_CAMERA_PIXEL_NOISE2 + LSD_VAR_WEIGHT * a.var * (drdd * drdd));
     const vfloat e = fabs(r) * sqrt(wp);
-    const vfloat wh = select(LSD_HUBER_D_SE3 / e, (vfloat)1.0f, e < LSD_HUBER_D_SE3);
+    const vfloat wh = VSEL(LSD_HUBER_D_SE3 / e, (vfloat)1.0f, e < LSD_HUBER_D_SE3);
     const vfloat zero = (vfloat)0.0f;
-    out->x = select(zero, p.x, valid);
-    out->y = select(zero, p.y, valid);
-    out->z = select((vfloat)1.0f, p.z, valid);
-    out->gx = select(zero, Gx, valid);
-    out->gy = select(zero, Gy, valid);
-    out->r = select(zero, r, valid);
-    out->w = select(zero, wh * wp, valid);
-    out->usage = select(zero, p.usage, valid);
+    out->x = VSEL(zero, p.x, valid);
+    out->y = VSEL(zero, p.y, valid);
+    out->z = VSEL((vfloat)1.0f, p.z, valid);
+    out->gx = VSEL(zero, Gx, valid);
+    out->gy = VSEL(zero, Gy, valid);
+    out->r = VSEL(zero, r, valid);
+    out->w = VSEL(zero, wh * wp, valid);
+    out->usage = VSEL(zero, p.usage, valid);
     out->flags = VMASK01(valid) * TRACK_FLAG_IN_BOUNDS + VMASK01(valid & good) * TRACK_FLAG_GOOD;
 }
 
