@@ -109,6 +109,26 @@ typedef VTYPE(uchar) vuchar;
 #define VISNAN(x) ((x) != (x))
 #define VISINF(x) (((x) == INFINITY) | ((x) == -INFINITY))
 
+/* 1 if any lane of a mask (from comparisons: 0 / nonzero per lane) is set. OpenCL's any() tests
+ * sign bits (a one-lane mask is 0 / 1, which it would miss) and PoCL 3.0 calls a library
+ * function for it; this narrows the lanes to bytes and tests them as one integer. */
+#if LSD_VEC == 1
+#define VANY(m) ((m) != 0)
+#elif LSD_VEC == 2
+#define VANY(m) (as_ushort(VCONVERT(char, (m))) != 0)
+#elif LSD_VEC == 4
+#define VANY(m) (as_uint(VCONVERT(char, (m))) != 0)
+#elif LSD_VEC == 8
+#define VANY(m) (as_ulong(VCONVERT(char, (m))) != 0)
+#else
+#define VANY(m) (lsd_any16(VCONVERT(char, (m))))
+static inline int lsd_any16(const char16 c)
+{
+    const ulong2 w = as_ulong2(c);
+    return (w.s0 | w.s1) != 0;
+}
+#endif
+
 /* a mask (nonzero = true) as 0 / 1 per lane */
 #define VMASK01(m) VSEL((vint)0, (vint)1, (m))
 

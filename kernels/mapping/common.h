@@ -143,4 +143,44 @@ static inline float map_interp_cache(__global const map_cache_t *restrict img, c
 #endif
 }
 
+/* map_interp_cache for the MAP_UNROLL lanes of a block, bit-identical to it per lane: the four
+ * pixels of each lane are gathered, the weights and the weighted sum are lane-parallel. Lanes
+ * whose `active` mask is clear read pixel (0, 0) and return 0. */
+static inline vfloat map_interp_cache_v(__global const map_cache_t *restrict img, const int width,
+                                        const vfloat x, const vfloat y, const vint active)
+{
+    const vint ix = VSEL((vint)0, VCONVERT(int, x), active);
+    const vint iy = VSEL((vint)0, VCONVERT(int, y), active);
+    int ixs[LSD_VEC], iys[LSD_VEC];
+    VSTORE(ix, ixs);
+    VSTORE(iy, iys);
+#if MAP_FIXED_POINT
+    int p00[LSD_VEC], p01[LSD_VEC], p10[LSD_VEC], p11[LSD_VEC];
+#else
+    float p00[LSD_VEC], p01[LSD_VEC], p10[LSD_VEC], p11[LSD_VEC];
+#endif
+    VLANE_LOOP(l) {
+        __global const map_cache_t *bp = img + (size_t)iys[l] * width + ixs[l];
+        p00[l] = bp[0];
+        p01[l] = bp[1];
+        p10[l] = bp[width];
+        p11[l] = bp[width + 1];
+    }
+    const vfloat dx = x - VCONVERT(float, ix);
+    const vfloat dy = y - VCONVERT(float, iy);
+#if MAP_FIXED_POINT
+    const vint ax = VCONVERT(int, dx * 256.0f);
+    const vint ay = VCONVERT(int, dy * 256.0f);
+    const vint h0 = (256 - ax) * VLOAD(p00) + ax * VLOAD(p01);
+    const vint h1 = (256 - ax) * VLOAD(p10) + ax * VLOAD(p11);
+    const vfloat v = (VCONVERT(float, 256 - ay) * VCONVERT(float, h0) +
+                      VCONVERT(float, ay) * VCONVERT(float, h1)) * (1.0f / 16777216.0f);
+#else
+    const vfloat dxdy = dx * dy;
+    const vfloat v = dxdy * VLOAD(p11) + (dy - dxdy) * VLOAD(p10) + (dx - dxdy) * VLOAD(p01) +
+                     (1.0f - dx - dy + dxdy) * VLOAD(p00);
+#endif
+    return VSEL((vfloat)0.0f, v, active);
+}
+
 #endif /* LSD_MAPPING_COMMON_H */

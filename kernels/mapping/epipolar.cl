@@ -65,15 +65,7 @@ static inline vint map_epl_outside(const vfloat x, const vfloat y, const float l
     return (x <= lo) | (x >= hx) | (y <= lo) | (y >= hy);
 }
 
-/* 1 if any lane of a mask is set (a one-lane mask is 0/1, whose sign bit any() would miss) */
-static inline int map_epl_any(const vint m)
-{
-#if LSD_VEC == 1
-    return m != 0;
-#else
-    return any(m);
-#endif
-}
+
 
 static inline map_job map_epipolar_end_job(void)
 {
@@ -147,31 +139,15 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
                  MAP_CODE_OOB);
     map_epl_fail(&code, &pending, !((lambda > 0.7f) & (lambda < 1.4f)), MAP_CODE_OOB);
 
-    /* 5. the five keyframe samples K_-2 .. K_+2, lane by lane */
+    /* 5. the five keyframe samples K_-2 .. K_+2 (gathered per lane, interpolated per block) */
     const vfloat ex1 = epx * lambda;
     const vfloat ey1 = epy * lambda;
-    float sx[5][LSD_VEC], sy[5][LSD_VEC], k[5][LSD_VEC];
-    int sampled[LSD_VEC];
-    VSTORE(first_x, sx[0]);
-    VSTORE(first_y, sy[0]);
-    VSTORE(xf - ex1, sx[1]);
-    VSTORE(yf - ey1, sy[1]);
-    VSTORE(xf, sx[2]);
-    VSTORE(yf, sy[2]);
-    VSTORE(xf + ex1, sx[3]);
-    VSTORE(yf + ey1, sy[3]);
-    VSTORE(last_x, sx[4]);
-    VSTORE(last_y, sy[4]);
-    VSTORE(VMASK01(pending), sampled);
-    VLANE_LOOP(l) {
-        for (int m = 0; m < 5; ++m)
-            k[m][l] = sampled[l] ? map_interp_cache(kf_cache, u.width, sx[m][l], sy[m][l]) : 0.0f;
-    }
-    const vfloat km2 = VLOAD(k[0]);
-    const vfloat km1 = VLOAD(k[1]);
-    const vfloat k0 = VLOAD(k[2]);
-    const vfloat kp1 = VLOAD(k[3]);
-    const vfloat kp2 = VLOAD(k[4]);
+    const vint sampled = pending != 0;
+    const vfloat km2 = map_interp_cache_v(kf_cache, u.width, first_x, first_y, sampled);
+    const vfloat km1 = map_interp_cache_v(kf_cache, u.width, xf - ex1, yf - ey1, sampled);
+    const vfloat k0 = map_interp_cache_v(kf_cache, u.width, xf, yf, sampled);
+    const vfloat kp1 = map_interp_cache_v(kf_cache, u.width, xf + ex1, yf + ey1, sampled);
+    const vfloat kp2 = map_interp_cache_v(kf_cache, u.width, last_x, last_y, sampled);
 
     /* 6. near and far end of the search segment in the reference frame */
     vfloat pc0 = pinf0 + u.kt0 * mx;
@@ -248,7 +224,7 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
         const vfloat cy = pfy + fi * incy;
         alive = alive & (neg_x == (cx > pcx)) & (neg_y == (cy > pcy));
         n = n + VMASK01(alive);
-        if (!map_epl_any(alive)) break;
+        if (!VANY(alive)) break;
     }
     map_epl_fail(&code, &pending, n > MAP_MAX_STEPS, MAP_CODE_ARITH);
 
@@ -280,8 +256,13 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     e->sy = VSEL(zero, incy, scan);
     e->grad_along = VSEL(zero, grad, scan);
 
-    float jpx[LSD_VEC], jpy[LSD_VEC], jsx[LSD_VEC], jsy[LSD_VEC];
+    float jpx[LSD_VEC], jpy[LSD_VEC], jsx[LSD_VEC], jsy[LSD_VEC], k[5][LSD_VEC];
     int jn[LSD_VEC];
+    VSTORE(km2, k[0]);
+    VSTORE(km1, k[1]);
+    VSTORE(k0, k[2]);
+    VSTORE(kp1, k[3]);
+    VSTORE(kp2, k[4]);
     VSTORE(pfx, jpx);
     VSTORE(pfy, jpy);
     VSTORE(incx, jsx);

@@ -127,15 +127,7 @@ static inline void map_reg_due(const int r, const int r1, const int height, cons
     *last = min((r == r1 - 1 && r1 == height) ? r : r - 2, e1 - 1);
 }
 
-/* any lane of a mask set (OpenCL's any() tests sign bits, which a one-lane mask of 1 lacks) */
-static inline int map_reg_any(const vint m)
-{
-    int v[LSD_VEC];
-    VSTORE(m, v);
-    int r = 0;
-    for (int l = 0; l < LSD_VEC; ++l) r |= v[l];
-    return r != 0;
-}
+
 
 /* x of each lane of the block starting at x0 */
 static inline vint map_reg_lane_x(const int x0)
@@ -168,7 +160,7 @@ static inline void map_reg_emit(__local const map_reg_state *st, const int row, 
 
     const vint x = map_reg_lane_x(x0);
     const vint centre = (x >= 2) & (x < u.width - 2) & (out->h.valid != 0);
-    if (!map_reg_any(centre)) return; /* no lane to regularise: all leave unchanged */
+    if (!VANY(centre)) return; /* no lane to regularise: all leave unchanged */
     int rows[5];
     for (int dy = -2; dy <= 2; ++dy)
         rows[dy + 2] = ((row + dy) % MAP_REG_WINDOW_ROWS) * MAP_REG_STRIDE + MAP_REG_PAD + x0;

@@ -25,8 +25,10 @@
 static inline void track_interp_block(__global const track_pixel *restrict frame, const int width,
                                       const track_uv uv, track_sample *s)
 {
-    const vfloat x0f = floor(uv.u);
-    const vfloat y0f = floor(uv.v);
+    /* floor for the positive coordinates that reach here (valid: u, v > 1; invalid: 2), as a
+     * truncating conversion, which compilers inline (PoCL 3.0 calls a library floor) */
+    const vfloat x0f = VCONVERT(float, VCONVERT(int, uv.u));
+    const vfloat y0f = VCONVERT(float, VCONVERT(int, uv.v));
     const vfloat fx = uv.u - x0f;
     const vfloat fy = uv.v - y0f;
     int xs[LSD_VEC], ys[LSD_VEC];
@@ -39,7 +41,7 @@ static inline void track_interp_block(__global const track_pixel *restrict frame
             frame + (size_t)(ys[l] - 1) * (size_t)width + (size_t)(xs[l] - 1);
         UNROLL_LOOP(4)
         for (int r = 0; r < 4; ++r) {
-            const track_pixel4 row = vload4(0, origin + r * width);
+            const track_pixel4 row = VLOADN(4, origin + r * width);
             win[r][0][l] = row.s0;
             win[r][1][l] = row.s1;
             win[r][2][l] = row.s2;
