@@ -95,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _resolve_params(table, tuning, overrides, device_name: str) -> dict:
+def _resolve_params(table, tuning, overrides, device_name: str, option: str = "--param") -> dict:
     """Table defaults <- tuning file <- NAME=VALUE overrides.
 
     The tuning file is ``tuning`` if given, else the project file in tuning/ for this table's
@@ -108,7 +108,7 @@ def _resolve_params(table, tuning, overrides, device_name: str) -> dict:
         tuning = find_tuning(table, TUNING_DIR, device_name)
     if tuning is not None:
         values = load_tuning(tuning, table)
-    values.update(parse_overrides(overrides, table))
+    values.update(parse_overrides(overrides, table, option))
     return table.resolve(values, source="parameters")
 
 
@@ -123,7 +123,7 @@ def mapping_params(args, device_name: str) -> dict:
     from .mapping.params import MAPPING_PARAMS
 
     return _resolve_params(MAPPING_PARAMS, getattr(args, "map_tuning", None),
-                           getattr(args, "map_param", []), device_name)
+                           getattr(args, "map_param", []), device_name, "--map-param")
 
 
 def _open(args):

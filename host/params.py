@@ -109,8 +109,9 @@ class ParamTable:
         return "\n".join(rows)
 
 
-def parse_overrides(items: Sequence[str], table: ParamTable) -> dict:
-    """``NAME=VALUE`` strings from the command line (``--param``) -> {NAME: checked value}.
+def parse_overrides(items: Sequence[str], table: ParamTable, option: str = "--param") -> dict:
+    """``NAME=VALUE`` strings from the command line (``option``, e.g. ``--param`` or
+    ``--map-param``, which the error messages name) -> {NAME: checked value}.
 
     Only the given names are returned; cross-parameter rules are checked later, by ``resolve``
     on the merged values.
@@ -118,12 +119,12 @@ def parse_overrides(items: Sequence[str], table: ParamTable) -> dict:
     out = {}
     for item in items:
         if "=" not in item:
-            raise ParamError(f"--param expects NAME=VALUE, got {item!r}")
+            raise ParamError(f"{option} expects NAME=VALUE, got {item!r}")
         k, v = (x.strip() for x in item.split("=", 1))
         if k not in table.params:
-            raise ParamError(f"--param: unknown {table.pipeline} parameter {k!r}; known: "
+            raise ParamError(f"{option}: unknown {table.pipeline} parameter {k!r}; known: "
                              f"{', '.join(table.params)}")
-        out[k] = table.params[k].check(v, "--param")
+        out[k] = table.params[k].check(v, option)
     return out
 
 

@@ -115,7 +115,7 @@ class MappingPipeline:
             raise InputError(f"image width {self.width} is not a multiple of MAP_UNROLL={self.unroll}")
         if self.width > int(p["MAP_MAX_WIDTH"]):
             raise InputError(f"image width {self.width} exceeds MAP_MAX_WIDTH={p['MAP_MAX_WIDTH']}; "
-                             "rebuild with a larger --param MAP_MAX_WIDTH")
+                             "rebuild with a larger --map-param MAP_MAX_WIDTH")
         try:
             self.band = layout.bands(self.height, self.compute_units)
         except ValueError as exc:
