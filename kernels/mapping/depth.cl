@@ -47,6 +47,17 @@
 static inline void map_depth_block(const map_epl e, const map_match *m, const int x0, const int y,
                                    const map_update u, map_obs *o)
 {
+    if (!VANY(e.code == MAP_CODE_SCAN)) { /* no scanned lane: the codes pass, values are zero */
+        o->h = e.h;
+        o->maxgrad = e.maxgrad;
+        o->action = e.action;
+        o->code = e.code;
+        o->rho = (vfloat)0.0f;
+        o->var_obs = (vfloat)0.0f;
+        o->epl_length = e.epl_length;
+        o->steps = (vint)0;
+        return;
+    }
     /* the matches as lanes */
     float a_best[LSD_VEC], a_second[LSD_VEC], a_pre[LSD_VEC], a_post[LSD_VEC];
     float a_dpre[LSD_VEC], a_dpost[LSD_VEC], a_bx[LSD_VEC], a_by[LSD_VEC], a_x[LSD_VEC];

@@ -89,6 +89,22 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     const vfloat yf = (vfloat)(float)row;
     vint pending = (c.action == MAP_ACT_CREATE) | (c.action == MAP_ACT_UPDATE);
     vint code = VSEL((vint)MAP_CODE_NONE, (vint)MAP_CODE_SCAN, pending);
+    if (!VANY(pending)) { /* no lane attempts stereo: the outputs of step 11, all zero */
+        const vfloat zero = (vfloat)0.0f;
+        e->h = c.h;
+        e->maxgrad = c.maxgrad;
+        e->gx = c.gx;
+        e->gy = c.gy;
+        e->action = c.action;
+        e->code = code;
+        e->epx = e->epy = e->lambda = e->epl_length = e->sx = e->sy = e->grad_along = zero;
+        VLANE_LOOP(l) {
+            jobs[l].px = jobs[l].py = jobs[l].sx = jobs[l].sy = 0.0f;
+            for (int m = 0; m < 5; ++m) jobs[l].k[m] = 0.0f;
+            jobs[l].n = 0;
+        }
+        return;
+    }
 
     /* 1. makeAndCheckEPL */
     vfloat epx = -u.fx * u.c0 + u.c2 * (xf - u.cx);

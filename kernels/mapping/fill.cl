@@ -46,6 +46,10 @@ typedef struct {
     int validity[MAP_FILL_WINDOW_ROWS * MAP_FILL_STRIDE];
     float idepth[MAP_FILL_WINDOW_ROWS * MAP_FILL_STRIDE];
     float var[MAP_FILL_WINDOW_ROWS * MAP_FILL_STRIDE];
+    /* idepth / var and 1 / var of every pushed pixel: the window's terms, computed once per
+     * pixel instead of at each of its 25 uses (the same values) */
+    float wd[MAP_FILL_WINDOW_ROWS * MAP_FILL_STRIDE];
+    float wi_[MAP_FILL_WINDOW_ROWS * MAP_FILL_STRIDE];
     /* the other fields of the rows awaiting emission, ring of 3 rows: [slot * MAX_WIDTH + x] */
     int blacklisted[MAP_FILL_PENDING_ROWS * MAP_MAX_WIDTH];
     int opcode[MAP_FILL_PENDING_ROWS * MAP_MAX_WIDTH];
@@ -84,6 +88,8 @@ static inline void map_fill_push(__local map_fill_state *st, const int row, cons
     VSTORE(p.h.validity, st->validity + wi);
     VSTORE(p.h.idepth, st->idepth + wi);
     VSTORE(p.h.var, st->var + wi);
+    VSTORE(p.h.idepth / p.h.var, st->wd + wi);
+    VSTORE(1.0f / p.h.var, st->wi_ + wi);
     VSTORE(p.h.blacklisted, st->blacklisted + ci);
     VSTORE(p.h.opcode, st->opcode + ci);
     VSTORE(p.steps, st->steps + ci);
@@ -134,6 +140,7 @@ static inline void map_fill_emit(__local const map_fill_state *st, const int row
     const vint x = map_fill_lane_x(x0);
     const vint candidate = (x >= 3) & (x < u.width - 2) & (out->h.valid == 0) &
                            (out->maxgrad >= LSD_MIN_USE_GRAD);
+    if (!VANY(candidate)) return; /* no hole to fill in this block */
     vint vsum = (vint)0;
     vfloat sum_d = (vfloat)0.0f;
     vfloat sum_w = (vfloat)0.0f;
@@ -142,10 +149,9 @@ static inline void map_fill_emit(__local const map_fill_state *st, const int row
         UNROLL_LOOP(5)
         for (int dx = -2; dx <= 2; ++dx) {
             const vint m = VLOAD(st->valid + base + dx) != 0;
-            const vfloat var = VLOAD(st->var + base + dx);
             vsum += VSEL((vint)0, VLOAD(st->validity + base + dx), m);
-            sum_d = VSEL(sum_d, sum_d + VLOAD(st->idepth + base + dx) / var, m);
-            sum_w = VSEL(sum_w, sum_w + 1.0f / var, m);
+            sum_d = VSEL(sum_d, sum_d + VLOAD(st->wd + base + dx), m);
+            sum_w = VSEL(sum_w, sum_w + VLOAD(st->wi_ + base + dx), m);
         }
     }
     const vint fill = candidate & (((out->h.blacklisted >= LSD_MIN_BLACKLIST) &
