@@ -73,17 +73,14 @@ static inline void map_lpu_scan(const map_job job, const float *s, map_match *m)
     float second = INFINITY;
     int i_best = -1;
     int i_second = -1;
-    for (int i = 0; i < n; ++i) {
+    for (int i = 0; i < n; ++i) { /* branch-free: the comparisons are data-dependent */
         const float e = E[i];
-        if (e < best) {
-            second = best;
-            i_second = i_best;
-            best = e;
-            i_best = i;
-        } else if (e < second) {
-            second = e;
-            i_second = i;
-        }
+        const int new_best = e < best;
+        const int new_second = !new_best && e < second;
+        second = new_best ? best : (new_second ? e : second);
+        i_second = new_best ? i_best : (new_second ? i : i_second);
+        best = new_best ? e : best;
+        i_best = new_best ? i : i_best;
     }
     const int has_pre = i_best >= 1;
     const int has_post = i_best >= 0 && i_best < n - 1;
