@@ -80,7 +80,10 @@ class FramePyramid:
         img = np.asarray(image)
         if img.shape != (c0.height, c0.width):
             raise ValueError(f"image is {img.shape[1]}x{img.shape[0]}, pyramid expects {c0.width}x{c0.height}")
-        u8 = np.ascontiguousarray(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+        if img.dtype == np.uint8:  # the usual case: no host-side conversion (it cost ~5 ms)
+            u8 = np.ascontiguousarray(img)
+        else:
+            u8 = np.ascontiguousarray(np.clip(np.rint(img), 0, 255).astype(np.uint8))
         q = self.rt.queue
         cl.enqueue_copy(q, self._u8, u8, is_blocking=False)
         k = self._k

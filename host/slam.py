@@ -189,6 +189,7 @@ class MonocularSystem:
 
         t0 = time.perf_counter()
         pyramid = self._pyramid(frame)
+        self.rt.queue.finish()  # pyramid time is the pyramid's, not charged to tracking or mapping
         pyr_ms = (time.perf_counter() - t0) * 1e3
         if self.keyframe is None:
             pose = Sim3.from_se3(SE3.from_matrix(self._gt[frame.index])) if self._gt is not None else Sim3()

@@ -130,6 +130,7 @@ class DepthSourceSystem:
         t0 = time.perf_counter()
         pyramid = FramePyramid(self.rt, frame.camera, fixed_point=self.pipeline.fixed_point)
         pyramid.load(frame.image)
+        self.rt.queue.finish()  # pyramid time is the pyramid's, not charged to tracking
         pyr_ms = (time.perf_counter() - t0) * 1e3
 
         if self.keyframe is None:

@@ -194,6 +194,29 @@ def test_reloading_replaces_levels_and_cached_gradients(rt, render, random_u8):
     assert_same(pyr.to_host(pyr.max_gradient(2), 2), ref.max_gradient(mag), "reloaded maxGradient")
 
 
+def test_to_fixed_rounds_ties_to_even_and_clamps(rt):
+    """The Q8.8 kernel on values an image pyramid never makes: exact ties (x.5 after the scale
+    by 256, rounded to even), values just off a tie, negatives, values past 65535, infinities
+    and NaN (-> 0), against host/reference/pyramid.to_fixed."""
+    rng = np.random.default_rng(29)
+    ties = (np.arange(-8, 600, dtype=np.float32) + np.float32(0.5)) / np.float32(256)
+    near = np.nextafter(ties, np.float32(np.inf))
+    special = np.array([0.0, -0.0, -1.0, 255.99, 255.998, 256.0, 1e6, np.inf, -np.inf, np.nan,
+                        np.float32(65535.5) / 256, np.float32(65534.5) / 256], np.float32)
+    values = np.concatenate([ties, near, special, rng.uniform(-10, 300, 4096).astype(np.float32)])
+    values = np.resize(values, (16, (values.size + 15) // 16)).astype(np.float32)
+    h, w = values.shape
+    src = cl.Buffer(rt.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=values)
+    dst = cl.Buffer(rt.context, cl.mem_flags.WRITE_ONLY, 2 * values.size)
+    kernel = cl.Kernel(rt.program("pyramid/image.cl"), "pyramid_to_fixed")
+    kernel.set_args(src, dst)
+    cl.enqueue_nd_range_kernel(rt.queue, kernel, (w, h), None)
+    out = np.empty((h, w), np.uint16)
+    cl.enqueue_copy(rt.queue, out, dst, is_blocking=True)
+    assert_same(out, ref.to_fixed(values), "Q8.8 of hard values")
+    assert ref.to_fixed(np.float32([0.5 / 256, 1.5 / 256, 2.5 / 256])).tolist() == [0, 2, 2]
+
+
 def test_other_image_size_uses_the_level_widths(rt):
     """96x64 (level 4 is 6x4): catches a kernel that assumes the 640x480 row stride."""
     image = np.random.default_rng(23).integers(0, 256, (64, 96), dtype=np.uint8)

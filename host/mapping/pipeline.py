@@ -223,6 +223,7 @@ class MappingPipeline:
             raise ValueError("map_update size differs from the pipeline's")
         flags = self._no_flags if tracking_flags is None else tracking_flags
         q = self.rt.queue
+        q.finish()  # the time below is this update's alone, not earlier work still queued
         t0 = time.perf_counter()
         reruns = 0
         while True:

@@ -22,8 +22,9 @@ def image_pyramid(img_u8: np.ndarray, levels: int = 5) -> list[np.ndarray]:
 
 
 def to_fixed(img: np.ndarray) -> np.ndarray:
-    """float -> Q8.8 uint16: round half to even of v * 256, clamped to 0..65535."""
-    return np.clip(np.rint(np.asarray(img, f32) * f32(256)), 0, 65535).astype(np.uint16)
+    """float -> Q8.8 uint16: round half to even of v * 256, clamped to 0..65535; NaN -> 0."""
+    v = np.asarray(img, f32) * f32(256)
+    return np.where(np.isnan(v), 0, np.clip(np.rint(v), 0, 65535)).astype(np.uint16)
 
 
 def gradient_magnitude(img: np.ndarray) -> np.ndarray:

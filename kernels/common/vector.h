@@ -129,6 +129,16 @@ static inline int lsd_any16(const char16 c)
 }
 #endif
 
+/* min / max / clamp / fabs inline (PoCL 3.0 calls library functions for fmin, fmax, clamp and
+ * fabs, measured). VMAXF(a, b) / VMINF(a, b) keep a where b is NaN, as fmax / fmin do when a is
+ * not NaN (callers keep a NaN-free); VCLAMP(x, lo, hi) is clamp for integers; VFABSN clears the
+ * sign bit, exactly as fabs. */
+#define VMAXF(a, b) VSEL((a), (b), (b) > (a))
+#define VMINF(a, b) VSEL((a), (b), (b) < (a))
+#define VCLAMP(x, lo, hi) VSEL(VSEL((x), (lo), (x) < (lo)), (hi), (x) > (hi))
+#define VFABSN(n, x) LSD_CAT(as_float, LSD_VSUF(n))(LSD_CAT(as_int, LSD_VSUF(n))(x) & 0x7fffffff)
+#define VFABS(x) VFABSN(LSD_VEC, x)
+
 /* a mask (nonzero = true) as 0 / 1 per lane */
 #define VMASK01(m) VSEL((vint)0, (vint)1, (m))
 

@@ -119,7 +119,7 @@ static inline void map_check_emit(__local map_check_state *s, const int row, con
         __local const float *mr =
             s->mag[(yy + MAP_CHECK_MROWS) % MAP_CHECK_MROWS] + MAP_CHECK_PAD + x0;
         for (int dx = -1; dx <= 1; ++dx)
-            m = fmax(m, VSEL(VLOAD(mr + dx), (vfloat)0.0f, row_out));
+            m = VMAXF(m, VSEL(VLOAD(mr + dx), (vfloat)0.0f, row_out)); /* m is never NaN */
     }
     /* raw central differences */
     __local const float *mid = s->intensity[row % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;

@@ -66,9 +66,9 @@ static inline void map_pack_block(const map_px p, const size_t i0,
     int valid_l[LSD_VEC], bl_l[LSD_VEC], validity_l[LSD_VEC], op_l[LSD_VEC];
     float next_l[LSD_VEC], id_l[LSD_VEC], var_l[LSD_VEC], sid_l[LSD_VEC], svar_l[LSD_VEC];
     VSTORE(VMASK01(valid), valid_l);
-    VSTORE(clamp(p.h.blacklisted, -128, 127), bl_l);
-    VSTORE(clamp(p.h.validity, 0, 255), validity_l);
-    VSTORE(clamp(p.h.opcode, 0, 255), op_l);
+    VSTORE(VCLAMP(p.h.blacklisted, -128, 127), bl_l);
+    VSTORE(VCLAMP(p.h.validity, 0, 255), validity_l);
+    VSTORE(VCLAMP(p.h.opcode, 0, 255), op_l);
     VSTORE(p.h.next_stereo, next_l);
     VSTORE(p.h.idepth, id_l);
     VSTORE(p.h.var, var_l);
@@ -97,7 +97,7 @@ static inline void map_pack_block(const map_px p, const size_t i0,
     acc->count[MAP_STAT_OCCLUDED] += VMASK01((p.h.opcode & MAP_OP_OCCLUDED) != 0);
     acc->count[MAP_STAT_VALID] += VMASK01(valid);
     acc->count[MAP_STAT_DEPTH_SET] += VMASK01(depth_set);
-    const vint steps = clamp(p.steps, 0, MAP_MAX_STEPS);
+    const vint steps = VCLAMP(p.steps, 0, MAP_MAX_STEPS);
     UNROLL_LOOP(MAP_MAX_STEPS + 1)
     for (int k = 0; k <= MAP_MAX_STEPS; ++k) acc->count[MAP_STAT_STEPS + k] += VMASK01(steps == k);
 

@@ -34,7 +34,14 @@ __kernel void pyramid_downsample(__global const float *restrict src, const int s
 __kernel void pyramid_to_fixed(__global const float *restrict src, __global ushort *restrict dst)
 {
     const size_t i = get_global_id(1) * get_global_size(0) + get_global_id(0);
-    dst[i] = (ushort)clamp(rint(src[i] * 256.0f), 0.0f, 65535.0f);
+    /* clamp(rint(v), 0, 65535) inline: PoCL 3.0 calls library functions for rint and clamp
+     * (measured 1 ms for 640x480, 0.06 ms this way). Clamping first and rounding after is the
+     * same (both monotone, the bounds integers); on [0, 65535] adding and subtracting 2^23
+     * rounds to the nearest integer, ties to even, exactly as rint (FP_CONTRACT is off). NaN
+     * gives 0. */
+    const float x = src[i] * 256.0f;
+    const float c = !(x > 0.0f) ? 0.0f : (x > 65535.0f ? 65535.0f : x);
+    dst[i] = (ushort)((c + 8388608.0f) - 8388608.0f);
 }
 
 __kernel void pyramid_gradient(__global const float *restrict img, __global float *restrict mag)

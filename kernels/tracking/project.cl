@@ -29,7 +29,7 @@ static inline void track_project_block(const track_point p, const lsd_pose T, co
     w->x = VSEL((vfloat)0.0f, x, valid);
     w->y = VSEL((vfloat)0.0f, y, valid);
     w->z = VSEL((vfloat)1.0f, z, valid);
-    w->usage = VSEL((vfloat)0.0f, fmin((vfloat)1.0f, p.z / z), valid);
+    w->usage = VSEL((vfloat)0.0f, VMINF((vfloat)1.0f, p.z / z), valid);
 }
 
 #ifndef LSD_FUNCTIONS_ONLY

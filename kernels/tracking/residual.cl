@@ -35,7 +35,7 @@ static inline void track_residual_block(const track_attr a, const track_warped p
     const vfloat g1 = (T.t1 * p.z - T.t2 * p.y) / zzd;
     const vfloat drdd = Gx * g0 + Gy * g1;
     const vfloat wp = 1.0f / (LSD_CAMERA_PIXEL_NOISE2 + LSD_VAR_WEIGHT * a.var * (drdd * drdd));
-    const vfloat e = fabs(r) * sqrt(wp);
+    const vfloat e = VFABS(r) * sqrt(wp);
     const vfloat wh = VSEL(LSD_HUBER_D_SE3 / e, (vfloat)1.0f, e < LSD_HUBER_D_SE3);
     const vfloat zero = (vfloat)0.0f;
     out->x = VSEL(zero, p.x, valid);
