@@ -67,6 +67,17 @@ static inline vint map_epl_outside(const vfloat x, const vfloat y, const float l
 
 
 
+/* the fields of the block that pass through, and the codes */
+static inline void map_epl_pass(const map_checked c, const vint code, map_epl *e)
+{
+    e->h = c.h;
+    e->maxgrad = c.maxgrad;
+    e->gx = c.gx;
+    e->gy = c.gy;
+    e->action = c.action;
+    e->code = code;
+}
+
 static inline map_job map_epipolar_end_job(void)
 {
     map_job j;
@@ -91,12 +102,7 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     vint code = VSEL((vint)MAP_CODE_NONE, (vint)MAP_CODE_SCAN, pending);
     if (!VANY(pending)) { /* no lane attempts stereo: the outputs of step 11, all zero */
         const vfloat zero = (vfloat)0.0f;
-        e->h = c.h;
-        e->maxgrad = c.maxgrad;
-        e->gx = c.gx;
-        e->gy = c.gy;
-        e->action = c.action;
-        e->code = code;
+        map_epl_pass(c, code, e);
         e->epx = e->epy = e->lambda = e->epl_length = e->sx = e->sy = e->grad_along = zero;
         VLANE_LOOP(l) {
             jobs[l].px = jobs[l].py = jobs[l].sx = jobs[l].sy = 0.0f;
@@ -258,12 +264,7 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     /* 11. outputs */
     const vint scan = pending;
     const vfloat zero = (vfloat)0.0f;
-    e->h = c.h;
-    e->maxgrad = c.maxgrad;
-    e->gx = c.gx;
-    e->gy = c.gy;
-    e->action = c.action;
-    e->code = code;
+    map_epl_pass(c, code, e);
     e->epx = VSEL(zero, epx, scan);
     e->epy = VSEL(zero, epy, scan);
     e->lambda = VSEL(zero, lambda, scan);

@@ -32,6 +32,7 @@ from host.mapping.integrate import MapIntegrate
 from host.mapping.lpu import MapLpu
 from host.mapping.pack import MapPack
 from host.mapping.params import MAPPING_PARAMS
+from params_header import ParamsHeader, assert_same_choices, assert_same_defaults, assert_same_names
 from host.mapping.regularize import MapRegularize
 from host.mapping.subpixel import MapSubpixel
 from host.mapping.unpack import MapUnpack
@@ -153,65 +154,19 @@ def test_op_flags_do_not_overlap_the_outcome_bits():
 PARAMS_H = MAPPING / "params.h"
 
 
-def _header_defaults() -> dict[str, int]:
-    return {m[1]: int(m[2]) for m in
-            re.finditer(r"#ifndef (MAP_\w+)\s*\n#define \1 (-?\d+)\s*\n#endif", _text(PARAMS_H))}
-
-
-def _header_checks() -> list[tuple[str, str]]:
-    """(condition, #error message) of every check in params.h."""
-    return re.findall(r"#if ([^\n]*)\n#error \"([^\"]*)\"", _text(PARAMS_H))
-
-
-def _header_allowed() -> dict[str, set[int]]:
-    """Allowed values from the #error checks: ``X != a && X != b ...``, ``X < lo || X > hi``,
-    optionally ``|| X % m != 0``."""
-    allowed: dict[str, set[int]] = {}
-    for cond, _ in _header_checks():
-        cond = re.sub(r"\s+", " ", cond.strip())
-        clauses = [c.strip() for c in re.split(r"&&|\|\|", cond)]
-        ne = [re.fullmatch(r"(MAP_\w+) != (\d+)", c) for c in clauses]
-        if all(ne) and len({m[1] for m in ne}) == 1:
-            allowed[ne[0][1]] = {int(m[2]) for m in ne}
-            continue
-        rng = re.fullmatch(r"(MAP_\w+) < (\d+) \|\| \1 > (\d+)(?: \|\| \1 % (\d+) != 0)?", cond)
-        if rng:
-            step = int(rng[4]) if rng[4] else 1
-            allowed[rng[1]] = {v for v in range(int(rng[2]), int(rng[3]) + 1) if v % step == 0}
-    return allowed
-
-
-def _header_table() -> dict[str, tuple[str, str]]:
-    """name -> (default, allowed) columns of the table in the head comment."""
-    rows = re.findall(r"\* \| (MAP_\w+)\s*\| ([^|]*)\| ([^|]*)\|", PARAMS_H.read_text())
-    return {name: (default.strip(), allowed.strip()) for name, default, allowed in rows}
-
-
-def _defines():
-    return [p for p in MAPPING_PARAMS if p.kind == "define"]
+HDR = ParamsHeader(PARAMS_H, "MAP_")
 
 
 def test_header_and_table_name_the_same_defines():
-    names = {p.name for p in _defines()}
-    assert set(_header_defaults()) == names
-    assert set(_header_allowed()) == names
-    assert set(_header_table()) == names
+    assert_same_names(HDR, MAPPING_PARAMS)
 
 
 def test_header_defaults_equal_the_table_defaults():
-    defaults, table = _header_defaults(), _header_table()
-    for p in _defines():
-        assert defaults[p.name] == p.default, p.name
-        assert table[p.name][0] == str(p.default), f"{p.name} in the head comment"
+    assert_same_defaults(HDR, MAPPING_PARAMS)
 
 
 def test_header_checks_allow_exactly_the_table_choices():
-    allowed, table = _header_allowed(), _header_table()
-    for p in _defines():
-        assert allowed[p.name] == set(p.choices), p.name
-        listed = [int(x) for x in re.findall(r"\d+", table[p.name][1])]
-        assert (listed[0], max(listed)) == (min(p.choices), max(p.choices)), \
-            f"{p.name}: head comment says {table[p.name][1]!r}"
+    assert_same_choices(HDR, MAPPING_PARAMS)
 
 
 def test_defaults_resolve_to_the_documented_values():
@@ -254,7 +209,7 @@ def test_unknown_parameter_is_named():
 ], ids=["unroll-3", "fast-unroll-32", "fixed-point-2", "cu-9", "max-width-100"])
 def test_bad_define_stops_the_kernel_build_with_its_error(runtime, defines, message):
     """Runtime.program passes defines unchecked: the header's #error must stop every program."""
-    assert message in [m for _, m in _header_checks()]
+    assert message in [m for _, m in HDR.checks()]
     for source in ("mapping/pipeline.cl", "mapping/fused.cl", "mapping/lifecycle.cl"):
         with pytest.raises(RuntimeError) as err:
             runtime.program(source, defines)

@@ -13,76 +13,28 @@ from host import KERNEL_DIR
 from host.errors import InputError, ParamError
 from host.params import load_tuning, save_tuning
 from host.tracking.params import TRACKING_PARAMS
+from params_header import ParamsHeader, assert_same_choices, assert_same_defaults, assert_same_names
 
 HEADER = KERNEL_DIR / "tracking" / "params.h"
 
 
-def _header_text() -> str:
-    return HEADER.read_text().replace("\\\n", " ")  # join continued preprocessor lines
-
-
-def _header_defaults() -> dict[str, int]:
-    return {m[1]: int(m[2]) for m in
-            re.finditer(r"#ifndef (TRACK_\w+)\s*\n#define \1 (-?\d+)\s*\n#endif", _header_text())}
-
-
-def _header_checks() -> list[tuple[str, str]]:
-    """(condition, #error message) of every check in the header."""
-    return re.findall(r"#if ([^\n]*)\n#error \"([^\"]*)\"", _header_text())
-
-
-def _header_allowed() -> dict[str, set[int]]:
-    """Allowed values from the #error checks: `X != a && X != b ...` or `X < lo || X > hi`."""
-    allowed: dict[str, set[int]] = {}
-    for cond, _ in _header_checks():
-        clauses = [c.strip() for c in re.split(r"&&|\|\|", cond)]
-        ne = [re.fullmatch(r"(TRACK_\w+) != (\d+)", c) for c in clauses]
-        if all(ne) and len({m[1] for m in ne}) == 1:
-            allowed[ne[0][1]] = {int(m[2]) for m in ne}
-            continue
-        rng = re.fullmatch(r"(TRACK_\w+) < (\d+) \|\| \1 > (\d+)", cond.strip())
-        if rng:
-            allowed[rng[1]] = set(range(int(rng[2]), int(rng[3]) + 1))
-    return allowed
-
-
-def _header_table() -> dict[str, tuple[str, str]]:
-    """name -> (default, allowed) columns of the table in the head comment."""
-    rows = re.findall(r"\* \| (TRACK_\w+)\s*\| ([^|]*)\| ([^|]*)\|", HEADER.read_text())
-    return {name: (default.strip(), allowed.strip()) for name, default, allowed in rows}
-
-
-def _defines():
-    return [p for p in TRACKING_PARAMS if p.kind == "define"]
+HDR = ParamsHeader(HEADER, "TRACK_")
 
 
 def test_header_and_table_name_the_same_defines():
-    names = {p.name for p in _defines()}
-    assert set(_header_defaults()) == names
-    assert set(_header_allowed()) == names
-    assert set(_header_table()) == names
+    assert_same_names(HDR, TRACKING_PARAMS)
 
 
 def test_header_defaults_equal_the_table_defaults():
-    defaults = _header_defaults()
-    table = _header_table()
-    for p in _defines():
-        assert defaults[p.name] == p.default, p.name
-        assert table[p.name][0] == str(p.default), f"{p.name} in the head comment"
+    assert_same_defaults(HDR, TRACKING_PARAMS)
 
 
 def test_header_checks_allow_exactly_the_table_choices():
-    allowed = _header_allowed()
-    table = _header_table()
-    for p in _defines():
-        assert allowed[p.name] == set(p.choices), p.name
-        listed = [int(x) for x in re.findall(r"\d+", table[p.name][1])]
-        assert (listed[0], listed[-1]) == (min(p.choices), max(p.choices)), \
-            f"{p.name}: head comment says {table[p.name][1]!r}"
+    assert_same_choices(HDR, TRACKING_PARAMS)
 
 
 def test_header_checks_the_banks_unroll_constraint():
-    conditions = [c.strip() for c, _ in _header_checks()]
+    conditions = [c.strip() for c, _ in HDR.checks()]
     assert "TRACK_BANKS % TRACK_UNROLL != 0" in conditions
 
 
@@ -133,7 +85,7 @@ def test_banks_that_are_multiples_of_unroll_are_accepted(banks, unroll):
 ], ids=["banks-3", "banks-4-unroll-16", "unroll-3", "fixed-point-2", "cu-9"])
 def test_bad_define_stops_the_kernel_build_with_its_error(runtime, defines, message):
     """Runtime.program passes the defines unchecked: the header's #error must stop the build."""
-    assert message in [m for _, m in _header_checks()]
+    assert message in [m for _, m in HDR.checks()]
     for source in ("tracking/pipeline.cl", "tracking/fused.cl"):
         with pytest.raises(RuntimeError) as err:
             runtime.program(source, defines)
