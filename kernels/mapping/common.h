@@ -160,7 +160,7 @@ static inline vfloat map_interp_cache_v(__global const map_cache_t *restrict img
     float p00[LSD_VEC], p01[LSD_VEC], p10[LSD_VEC], p11[LSD_VEC];
 #endif
     VLANE_LOOP(l) {
-        __global const map_cache_t *bp = img + (size_t)iys[l] * width + ixs[l];
+        __global const map_cache_t *bp = img + (iys[l] * width + ixs[l]); /* int offset: 32-bit gathers */
         p00[l] = bp[0];
         p01[l] = bp[1];
         p10[l] = bp[width];

@@ -32,7 +32,7 @@ static inline void map_fetch_group(__global const map_cache_t *restrict ref, con
     VSTOREN(MAP_FU, iy, ys);
     map_cache_t q00[MAP_FU], q01[MAP_FU], q10[MAP_FU], q11[MAP_FU];
     for (int l = 0; l < MAP_FU; ++l) { /* the gather, lane by lane: two row reads of two pixels */
-        __global const map_cache_t *bp = ref + (size_t)ys[l] * (size_t)width + (size_t)xs[l];
+        __global const map_cache_t *bp = ref + (ys[l] * width + xs[l]); /* int offset: 32-bit gathers */
         q00[l] = bp[0];
         q01[l] = bp[1];
         q10[l] = bp[width];

@@ -54,6 +54,15 @@ static inline void map_integrate_block(const map_obs o, const map_update u, cons
     const vint code = o.code;
     const vint create = act == MAP_ACT_CREATE;
     const vint update = act == MAP_ACT_UPDATE;
+    const vint invalidate = act == MAP_ACT_INVALIDATE;
+    const vint skip = (act >= MAP_ACT_SKIP_GRAD) & (act <= MAP_ACT_SKIP_TRACKING);
+    if (!VANY(create | update | invalidate)) { /* passes and skips only: the hypothesis stays */
+        out->h = h;
+        out->h.opcode = VSEL((vint)MAP_OP_NONE, (vint)MAP_OP_SKIP_GRAD + (act - MAP_ACT_SKIP_GRAD), skip);
+        out->maxgrad = o.maxgrad;
+        out->steps = o.steps;
+        return;
+    }
     const vint no_line = code <= MAP_CODE_EPL;
     const vint failed = (code < MAP_CODE_OK) & (no_line == 0); /* -1 .. -4 */
     const vint success = code >= MAP_CODE_OK;
@@ -98,8 +107,6 @@ static inline void map_integrate_block(const map_obs o, const map_update u, cons
                              (vint)MAP_OP_UPDATE_EPL, no_line);
 
     /* --- compose --------------------------------------------------------------------------- */
-    const vint invalidate = act == MAP_ACT_INVALIDATE;
-    const vint skip = (act >= MAP_ACT_SKIP_GRAD) & (act <= MAP_ACT_SKIP_TRACKING);
     vint op = (vint)MAP_OP_NONE;
     op = VSEL(op, (vint)MAP_OP_INVALIDATED, invalidate);
     op = VSEL(op, (vint)MAP_OP_SKIP_GRAD + (act - MAP_ACT_SKIP_GRAD), skip);
