@@ -18,13 +18,13 @@
  * Row bookkeeping (design section 1): the stage consumes rows [a, b) = map_rows(bands, 0) and
  * emits rows [a', b') = map_rows(bands, 1). After the last block of input row r has been pushed,
  * output row r - 2 is emitted if it lies in [a', b'); after the last input row, if b == height,
- * rows b - 2 and b - 1 follow (map_check_due gives the rows due after each input row).
+ * rows b - 2 and b - 1 follow (map_window_due in common.h gives the rows due after each input row).
  *
  * Window-stage API (the fused kernel calls these; the state lives in __local memory):
  *   map_check_init(__local map_check_state *s, u)      once, before the first push
  *   map_check_push(s, row, bx, in)                     every input block, row-major
  *   map_check_emit(s, row, bx, u, tracking_flags, &out) every block of each row due
- *   map_check_due(r, r1, height, e0, e1, &first, &last) rows due after input row r
+ *   map_window_due(r, r1, height, e0, e1, &first, &last) rows due after input row r
  * push stores the intensity of block (row, bx), keeps its hypothesis until the row is emitted,
  * and computes mag of row - 1 under the block (it needs rows row - 2 .. row, all present once
  * block bx of row has arrived). emit reads mag rows row - 1 .. row + 1 and intensity rows
@@ -60,14 +60,6 @@ typedef struct {
     int width, height;
 } map_check_state;
 
-/* pixel x of lane l, for the block starting at x0 */
-static inline vint map_check_lane_x(const int x0)
-{
-    int xs[LSD_VEC];
-    VLANE_LOOP(l) xs[l] = x0 + l;
-    return VLOAD(xs);
-}
-
 static inline void map_check_init(__local map_check_state *s, const map_update u)
 {
     s->width = u.width;
@@ -94,7 +86,7 @@ static inline void map_check_push(__local map_check_state *s, const int row, con
     const vfloat gxh = 0.5f * (VLOAD(mid + 1) - VLOAD(mid - 1));
     const vfloat gyh = 0.5f * (in.intensity - VLOAD(up));
     const vfloat mag = sqrt(gxh * gxh + gyh * gyh);
-    const vint x = map_check_lane_x(x0);
+    const vint x = map_lane_x(x0);
     const vint border = (x < 1) | (x > (vint)(w - 2)) | ((vint)my < 1) | ((vint)my > (vint)(h - 2));
     VSTORE(VSEL(mag, (vfloat)0.0f, border),
            s->mag[(row + 2) % MAP_CHECK_MROWS] + MAP_CHECK_PAD + x0);
@@ -107,7 +99,7 @@ static inline void map_check_emit(__local map_check_state *s, const int row, con
     const int w = u.width;
     const int h = u.height;
     const int x0 = bx * MAP_UNROLL;
-    const vint x = map_check_lane_x(x0);
+    const vint x = map_lane_x(x0);
     const vint yv = (vint)row;
     const vint border = (x < 1) | (x > (vint)(w - 2)) | (yv < 1) | (yv > (vint)(h - 2));
 
@@ -160,16 +152,6 @@ static inline void map_check_emit(__local map_check_state *s, const int row, con
     out->action = act;
 }
 
-/* Output rows due after input row r of [r0, r1): [*first, *last] (empty when first > last),
- * clipped to the output rows [e0, e1). */
-static inline void map_check_due(const int r, const int r1, const int height, const int e0,
-                                 const int e1, int *first, int *last)
-{
-    const int hi = (r == r1 - 1 && r1 == height) ? r : r - 2;
-    *first = max(r - 2, e0);
-    *last = min(hi, e1 - 1);
-}
-
 #ifndef LSD_FUNCTIONS_ONLY
 STAGE_KERNEL void map_check(const map_update u, __global const int *restrict bands,
                             __global const uchar *restrict tracking_flags
@@ -192,7 +174,7 @@ STAGE_KERNEL void map_check(const map_update u, __global const int *restrict ban
             map_check_push(&st, r, bx, in);
         }
         int first, last;
-        map_check_due(r, r1, u.height, e0, e1, &first, &last);
+        map_window_due(r, r1, u.height, e0, e1, &first, &last);
         for (int e = first; e <= last; ++e) {
             PIPELINE_LOOP
             for (int bx = 0; bx < nbx; ++bx) {

@@ -183,4 +183,23 @@ static inline vfloat map_interp_cache_v(__global const map_cache_t *restrict img
     return VSEL((vfloat)0.0f, v, active);
 }
 
+/* pixel x of each lane of the block starting at x0 */
+static inline vint map_lane_x(const int x0)
+{
+    int xs[LSD_VEC];
+    VLANE_LOOP(l) xs[l] = x0 + l;
+    return VLOAD(xs);
+}
+
+/* The rows a 5x5 window stage (check, fill, regularise) emits once input row r of its band
+ * [r0, r1) is complete: *first .. *last (none if *first > *last), clipped to its output rows
+ * [e0, e1). Output row r - 2 needs input rows up to r; after the image's last row, the bottom
+ * band also emits its last two rows. */
+static inline void map_window_due(const int r, const int r1, const int height, const int e0,
+                                  const int e1, int *first, int *last)
+{
+    *first = max(r - 2, e0);
+    *last = min((r == r1 - 1 && r1 == height) ? r : r - 2, e1 - 1);
+}
+
 #endif /* LSD_MAPPING_COMMON_H */

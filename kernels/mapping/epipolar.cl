@@ -42,14 +42,6 @@
 #include "mapping/channels.h"
 #include "mapping/common.h"
 
-/* pixel x of lane l, for the block starting at x0 */
-static inline vint map_epl_lane_x(const int x0)
-{
-    int xs[LSD_VEC];
-    VLANE_LOOP(l) xs[l] = x0 + l;
-    return VLOAD(xs);
-}
-
 /* The lanes still pending where `cond` holds fail with `failure` and stop pending. */
 static inline void map_epl_fail(vint *code, vint *pending, const vint cond, const int failure)
 {
@@ -96,7 +88,7 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
                                       map_job jobs[LSD_VEC])
 {
     const int x0 = bx * MAP_UNROLL;
-    const vfloat xf = VCONVERT(float, map_epl_lane_x(x0));
+    const vfloat xf = VCONVERT(float, map_lane_x(x0));
     const vfloat yf = (vfloat)(float)row;
     vint pending = (c.action == MAP_ACT_CREATE) | (c.action == MAP_ACT_UPDATE);
     vint code = VSEL((vint)MAP_CODE_NONE, (vint)MAP_CODE_SCAN, pending);

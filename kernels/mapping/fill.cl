@@ -23,7 +23,7 @@
  *   __local map_fill_state st;                     one per compute unit (kernel scope)
  *   map_fill_init(&st, u)                          once, before the first push
  *   map_fill_push(&st, row, bx, px)                every input block, in stream order
- *   map_fill_due(r, r1, height, e0, e1, &f, &l)    after input row r is complete: emit rows f..l
+ *   map_window_due(r, r1, height, e0, e1, &f, &l)    after input row r is complete: emit rows f..l
  *   map_fill_emit(&st, row, bx, u, &out)           every block of each row due, bx in order
  * Row buffers: the window fields (valid, validity, idepth, var) in a ring of 5 rows (slot
  * row % 5) with 2 padding cells each side, the other fields in a ring of 3 rows (row % 3): at most
@@ -99,23 +99,6 @@ static inline void map_fill_push(__local map_fill_state *st, const int row, cons
     VSTORE(p.maxgrad, st->maxgrad + ci);
 }
 
-/* Output rows due once input row r of [r0, r1) is complete: rows *first .. *last (none if
- * *first > *last), for output rows [e0, e1). */
-static inline void map_fill_due(const int r, const int r1, const int height, const int e0,
-                                const int e1, int *first, int *last)
-{
-    *first = max(r - 2, e0);
-    *last = min((r == r1 - 1 && r1 == height) ? r : r - 2, e1 - 1);
-}
-
-/* x of each lane of the block starting at x0 */
-static inline vint map_fill_lane_x(const int x0)
-{
-    int xs[LSD_VEC];
-    for (int l = 0; l < LSD_VEC; ++l) xs[l] = x0 + l;
-    return VLOAD(xs);
-}
-
 /* Output block bx of row `row` (its input rows row - 2 .. row + 2 must have been pushed when
  * the row is inside the filled range). */
 static inline void map_fill_emit(__local const map_fill_state *st, const int row, const int bx,
@@ -137,7 +120,7 @@ static inline void map_fill_emit(__local const map_fill_state *st, const int row
     out->maxgrad = VLOAD(st->maxgrad + ci);
     if (!u.fill || row < 3 || row >= u.height - 2) return;
 
-    const vint x = map_fill_lane_x(x0);
+    const vint x = map_lane_x(x0);
     const vint candidate = (x >= 3) & (x < u.width - 2) & (out->h.valid == 0) &
                            (out->maxgrad >= LSD_MIN_USE_GRAD);
     if (!VANY(candidate)) return; /* no hole to fill in this block */
@@ -190,7 +173,7 @@ STAGE_KERNEL void map_fill(const map_update u, __global const int *restrict band
                 map_fill_push(&st, r, bx, p);
             }
             int first, last;
-            map_fill_due(r, r1, u.height, e0, e1, &first, &last);
+            map_window_due(r, r1, u.height, e0, e1, &first, &last);
             for (int e = first; e <= last; ++e) {
                 PIPELINE_LOOP
                 for (int bx = 0; bx < nbx; ++bx) {

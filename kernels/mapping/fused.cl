@@ -86,7 +86,7 @@ STAGE_KERNEL void map_fused(const map_update u, __global const int *restrict ban
             map_check_push(&check_st, r, bx, b);
         }
         int ce0, ce1;
-        map_check_due(r, r1, u.height, c0, c1, &ce0, &ce1);
+        map_window_due(r, r1, u.height, c0, c1, &ce0, &ce1);
         for (int e = ce0; e <= ce1; ++e) {
             PIPELINE_LOOP
             for (int bx = 0; bx < nbx; ++bx) {
@@ -109,7 +109,7 @@ STAGE_KERNEL void map_fused(const map_update u, __global const int *restrict ban
                 map_fill_push(&fill_st, e, bx, p);
             }
             int fe0, fe1;
-            map_fill_due(e, c1, u.height, f0, f1, &fe0, &fe1);
+            map_window_due(e, c1, u.height, f0, f1, &fe0, &fe1);
             for (int f = fe0; f <= fe1; ++f) {
                 PIPELINE_LOOP
                 for (int bx = 0; bx < nbx; ++bx) {
@@ -118,7 +118,7 @@ STAGE_KERNEL void map_fused(const map_update u, __global const int *restrict ban
                     map_reg_push(&reg_st, f, bx, q);
                 }
                 int ge0, ge1;
-                map_reg_due(f, f1, u.height, g0, g1, &ge0, &ge1);
+                map_window_due(f, f1, u.height, g0, g1, &ge0, &ge1);
                 for (int g = ge0; g <= ge1; ++g) {
                     PIPELINE_LOOP
                     for (int bx = 0; bx < nbx; ++bx) {

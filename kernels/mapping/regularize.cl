@@ -28,7 +28,7 @@
  *   __local map_reg_state st;                      one per compute unit (kernel scope)
  *   map_reg_init(&st, u)                           once, before the first push
  *   map_reg_push(&st, row, bx, px)                 every input block, in stream order
- *   map_reg_due(r, r1, height, e0, e1, &f, &l)     after input row r is complete: emit rows f..l
+ *   map_window_due(r, r1, height, e0, e1, &f, &l)     after input row r is complete: emit rows f..l
  *   map_reg_emit(&st, row, bx, u, &out)            every block of each row due, bx in order
  * Row buffers as in fill.cl: window fields (valid, validity, idepth, var) in a ring of 5 rows
  * with 2 padding cells each side, the other fields in a ring of 3 rows. Each pushed pixel also
@@ -118,24 +118,7 @@ static inline void map_reg_push(__local map_reg_state *st, const int row, const 
     VSTORE(p.maxgrad, st->maxgrad + ci);
 }
 
-/* Output rows due once input row r of [r0, r1) is complete: rows *first .. *last (none if
- * *first > *last), for output rows [e0, e1). */
-static inline void map_reg_due(const int r, const int r1, const int height, const int e0,
-                               const int e1, int *first, int *last)
-{
-    *first = max(r - 2, e0);
-    *last = min((r == r1 - 1 && r1 == height) ? r : r - 2, e1 - 1);
-}
 
-
-
-/* x of each lane of the block starting at x0 */
-static inline vint map_reg_lane_x(const int x0)
-{
-    int xs[LSD_VEC];
-    for (int l = 0; l < LSD_VEC; ++l) xs[l] = x0 + l;
-    return VLOAD(xs);
-}
 
 /* Output block bx of row `row` (its input rows row - 2 .. row + 2 must have been pushed when
  * the row is inside the regularised range). */
@@ -158,7 +141,7 @@ static inline void map_reg_emit(__local const map_reg_state *st, const int row, 
     out->maxgrad = VLOAD(st->maxgrad + ci);
     if (!u.regularize || row < 2 || row >= u.height - 2) return;
 
-    const vint x = map_reg_lane_x(x0);
+    const vint x = map_lane_x(x0);
     const vint centre = (x >= 2) & (x < u.width - 2) & (out->h.valid != 0);
     if (!VANY(centre)) return; /* no lane to regularise: all leave unchanged */
     int rows[5];
@@ -232,7 +215,7 @@ STAGE_KERNEL void map_regularize(const map_update u, __global const int *restric
                 map_reg_push(&st, r, bx, p);
             }
             int first, last;
-            map_reg_due(r, r1, u.height, e0, e1, &first, &last);
+            map_window_due(r, r1, u.height, e0, e1, &first, &last);
             for (int e = first; e <= last; ++e) {
                 PIPELINE_LOOP
                 for (int bx = 0; bx < nbx; ++bx) {

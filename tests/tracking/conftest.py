@@ -25,7 +25,6 @@ the idepth == 0 padding that fills the last blocks of every compute unit.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Mapping
 
 import cv2
@@ -33,6 +32,7 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
+from host.camera import Camera  # noqa: F401 (the tests import it from here)
 from host.lie import so3_exp
 from host.opencl import Runtime
 from host.reference.tracking import (track_accumulate, track_interp, track_project, track_read,
@@ -56,18 +56,6 @@ POINT_RTOL = 1e-6
 
 
 # ------------------------------------------------------------------------------------ data ----
-@dataclass(frozen=True)
-class Camera:
-    """Pinhole intrinsics of one pyramid level (what camera_arg needs)."""
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
-
 #: TUM fr1 intrinsics at level 1: f / 2 and c -> (c + 0.5) / 2 - 0.5 (pixel centres at integers)
 LEVEL1_CAMERA = Camera(320, 240, 517.3 / 2, 516.5 / 2, (318.6 + 0.5) / 2 - 0.5,
                        (255.3 + 0.5) / 2 - 0.5)
