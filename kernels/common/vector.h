@@ -142,6 +142,48 @@ static inline int lsd_any16(const char16 c)
 /* a mask (nonzero = true) as 0 / 1 per lane */
 #define VMASK01(m) VSEL((vint)0, (vint)1, (m))
 
+/* VIOTAN(n): the int vector (0, 1, .., n - 1), a constant. Lane indices built this way stay in
+ * registers; an array filled lane by lane and loaded as a vector goes through memory, and with
+ * 16 lanes the load stalls on store forwarding (LLVM fills it 8 lanes at a time; measured). */
+#define LSD_IOTA_1 0
+#define LSD_IOTA_2 ((int2)(0, 1))
+#define LSD_IOTA_4 ((int4)(0, 1, 2, 3))
+#define LSD_IOTA_8 ((int8)(0, 1, 2, 3, 4, 5, 6, 7))
+#define LSD_IOTA_16 ((int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15))
+#define VIOTAN(n) LSD_CAT(LSD_IOTA_, n)
+#define VIOTA VIOTAN(LSD_VEC)
+
 #define VLANE_LOOP(l) for (int l = 0; l < LSD_VEC; ++l)
+
+/* VSLIDEN(n, a, b, m) for n = 8 or 16 and a constant 0 <= m <= n: lanes m .. n - 1 of a followed
+ * by lanes 0 .. m - 1 of b, i.e. the n consecutive elements starting m elements into a..b. One
+ * register shuffle instead of an unaligned reload of a just-stored array (which stalls on store
+ * forwarding). Clang (PoCL, the Intel and Xilinx FPGA compilers) lowers __builtin_shufflevector
+ * directly; other compilers get OpenCL's shuffle2 with the same constant mask. */
+#define LSD_SLIDE_IX8(m) (m), (m) + 1, (m) + 2, (m) + 3, (m) + 4, (m) + 5, (m) + 6, (m) + 7
+#define LSD_SLIDE_IX16(m) LSD_SLIDE_IX8(m), LSD_SLIDE_IX8((m) + 8)
+#define VSLIDEN(n, a, b, m) LSD_CAT(VSHUFFLE2_, n)((a), (b), LSD_CAT(LSD_SLIDE_IX, n)(m))
+
+/* VSHUFFLE2_n(a, b, i0, .., i(n-1)): lane l of the result is lane i_l of the 2n lanes of a, b
+ * (constant indices; -1: don't care). */
+#ifdef __clang__
+#define VSHUFFLE2_8(a, b, ...) __builtin_shufflevector((a), (b), __VA_ARGS__)
+#define VSHUFFLE2_16(a, b, ...) __builtin_shufflevector((a), (b), __VA_ARGS__)
+#else
+#define VSHUFFLE2_8(a, b, ...) shuffle2((a), (b), (uint8)(__VA_ARGS__))
+#define VSHUFFLE2_16(a, b, ...) shuffle2((a), (b), (uint16)(__VA_ARGS__))
+#endif
+/* M(l, p, q) for the lanes l = 0 .. 15: a constant index list for VSHUFFLE2_16 */
+#define LSD_LANES16(M, p, q)                                                                     \
+    M(0, p, q), M(1, p, q), M(2, p, q), M(3, p, q), M(4, p, q), M(5, p, q), M(6, p, q),          \
+        M(7, p, q), M(8, p, q), M(9, p, q), M(10, p, q), M(11, p, q), M(12, p, q), M(13, p, q),  \
+        M(14, p, q), M(15, p, q)
+
+/* Horizontal minimum of a ulong8 / ulong16 (halves compared, in a fixed order). */
+static inline ulong lsd_hmin_ul2(const ulong2 v) { return v.s1 < v.s0 ? v.s1 : v.s0; }
+static inline ulong lsd_hmin_ul4(const ulong4 v) { return lsd_hmin_ul2(v.hi < v.lo ? v.hi : v.lo); }
+static inline ulong lsd_hmin_ul8(const ulong8 v) { return lsd_hmin_ul4(v.hi < v.lo ? v.hi : v.lo); }
+static inline ulong lsd_hmin_ul16(const ulong16 v) { return lsd_hmin_ul8(v.hi < v.lo ? v.hi : v.lo); }
+#define VHMIN_ULONGN(n, v) LSD_CAT(lsd_hmin_ul, n)(v)
 
 #endif /* LSD_COMMON_VECTOR_H */

@@ -121,10 +121,61 @@ static inline float map_interp(__global const float *restrict img, const int wid
  *          pass h0 = (256 - ax) p00 + ax p01, h1 = (256 - ax) p10 + ax p11 (Q8.16, < 2^24), then
  *          ((float)(256 - ay) * (float)h0 + (float)ay * (float)h1) * 2^-24. */
 #if MAP_FIXED_POINT
-typedef ushort map_cache_t;
+#define MAP_CACHE_T ushort
 #else
-typedef float map_cache_t;
+#define MAP_CACHE_T float
 #endif
+typedef MAP_CACHE_T map_cache_t;
+
+/* The 2x2 windows of lanes 0 .. n - 1 (n <= 8): q00 = img(x, y), q01 = img(x + 1, y), q10 =
+ * img(x, y + 1), q11 = img(x + 1, y + 1) at x = xs[l], y = ys[l] (int offsets: 32-bit gathers). */
+static inline void map_gather_lanes(__global const map_cache_t *restrict img, const int width,
+                                    const int *xs, const int *ys, const int n, map_cache_t *q00,
+                                    map_cache_t *q01, map_cache_t *q10, map_cache_t *q11)
+{
+    for (int l = 0; l < n; ++l) {
+        __global const map_cache_t *bp = img + (ys[l] * width + xs[l]);
+        q00[l] = bp[0];
+        q01[l] = bp[1];
+        q10[l] = bp[width];
+        q11[l] = bp[width + 1];
+    }
+}
+
+/* MAP_GATHER_WINDOW(n, img, width, ix, iy, p00, p01, p10, p11): the 2x2 windows of n lanes
+ * (VTYPEN(int, n) positions) as four VTYPEN(MAP_CACHE_T, n) vectors. LLVM vectorises the lane
+ * loop 8 lanes wide (256-bit gathers, also with AVX-512), so 16 lanes are gathered as two halves
+ * into separate arrays: a 16-lane reload of one array written by two 8-lane stores would defeat
+ * store-to-load forwarding (measured: the hottest stall of the fast part on PoCL 3.0), while an
+ * 8-lane array written and read whole stays in registers. */
+#define MAP_GATHER_HALF(n, img, width, ix, iy, a00, a01, a10, a11)                               \
+    int a00##_x[n], a00##_y[n];                                                                  \
+    VSTOREN(n, ix, a00##_x);                                                                     \
+    VSTOREN(n, iy, a00##_y);                                                                     \
+    map_cache_t a00[n], a01[n], a10[n], a11[n];                                                  \
+    map_gather_lanes(img, width, a00##_x, a00##_y, n, a00, a01, a10, a11);
+#define MAP_GATHER_WINDOW_SMALL(n, img, width, ix, iy, p00, p01, p10, p11)                       \
+    {                                                                                            \
+        MAP_GATHER_HALF(n, img, width, ix, iy, g00, g01, g10, g11)                               \
+        p00 = VLOADN(n, g00);                                                                    \
+        p01 = VLOADN(n, g01);                                                                    \
+        p10 = VLOADN(n, g10);                                                                    \
+        p11 = VLOADN(n, g11);                                                                    \
+    }
+#define MAP_GATHER_WINDOW_1(...) MAP_GATHER_WINDOW_SMALL(1, __VA_ARGS__)
+#define MAP_GATHER_WINDOW_2(...) MAP_GATHER_WINDOW_SMALL(2, __VA_ARGS__)
+#define MAP_GATHER_WINDOW_4(...) MAP_GATHER_WINDOW_SMALL(4, __VA_ARGS__)
+#define MAP_GATHER_WINDOW_8(...) MAP_GATHER_WINDOW_SMALL(8, __VA_ARGS__)
+#define MAP_GATHER_WINDOW_16(img, width, ix, iy, p00, p01, p10, p11)                             \
+    {                                                                                            \
+        MAP_GATHER_HALF(8, img, width, (ix).lo, (iy).lo, g00, g01, g10, g11)                     \
+        MAP_GATHER_HALF(8, img, width, (ix).hi, (iy).hi, h00, h01, h10, h11)                     \
+        p00 = (VTYPEN(MAP_CACHE_T, 16))(VLOADN(8, g00), VLOADN(8, h00));                         \
+        p01 = (VTYPEN(MAP_CACHE_T, 16))(VLOADN(8, g01), VLOADN(8, h01));                         \
+        p10 = (VTYPEN(MAP_CACHE_T, 16))(VLOADN(8, g10), VLOADN(8, h10));                         \
+        p11 = (VTYPEN(MAP_CACHE_T, 16))(VLOADN(8, g11), VLOADN(8, h11));                         \
+    }
+#define MAP_GATHER_WINDOW(n, ...) LSD_CAT(MAP_GATHER_WINDOW_, n)(__VA_ARGS__)
 
 static inline float map_interp_cache(__global const map_cache_t *restrict img, const int width,
                                      const float x, const float y)
@@ -151,34 +202,21 @@ static inline vfloat map_interp_cache_v(__global const map_cache_t *restrict img
 {
     const vint ix = VSEL((vint)0, VCONVERT(int, x), active);
     const vint iy = VSEL((vint)0, VCONVERT(int, y), active);
-    int ixs[LSD_VEC], iys[LSD_VEC];
-    VSTORE(ix, ixs);
-    VSTORE(iy, iys);
-#if MAP_FIXED_POINT
-    int p00[LSD_VEC], p01[LSD_VEC], p10[LSD_VEC], p11[LSD_VEC];
-#else
-    float p00[LSD_VEC], p01[LSD_VEC], p10[LSD_VEC], p11[LSD_VEC];
-#endif
-    VLANE_LOOP(l) {
-        __global const map_cache_t *bp = img + (iys[l] * width + ixs[l]); /* int offset: 32-bit gathers */
-        p00[l] = bp[0];
-        p01[l] = bp[1];
-        p10[l] = bp[width];
-        p11[l] = bp[width + 1];
-    }
+    VTYPE(MAP_CACHE_T) q00, q01, q10, q11;
+    MAP_GATHER_WINDOW(LSD_VEC, img, width, ix, iy, q00, q01, q10, q11);
     const vfloat dx = x - VCONVERT(float, ix);
     const vfloat dy = y - VCONVERT(float, iy);
 #if MAP_FIXED_POINT
     const vint ax = VCONVERT(int, dx * 256.0f);
     const vint ay = VCONVERT(int, dy * 256.0f);
-    const vint h0 = (256 - ax) * VLOAD(p00) + ax * VLOAD(p01);
-    const vint h1 = (256 - ax) * VLOAD(p10) + ax * VLOAD(p11);
+    const vint h0 = (256 - ax) * VCONVERT(int, q00) + ax * VCONVERT(int, q01);
+    const vint h1 = (256 - ax) * VCONVERT(int, q10) + ax * VCONVERT(int, q11);
     const vfloat v = (VCONVERT(float, 256 - ay) * VCONVERT(float, h0) +
                       VCONVERT(float, ay) * VCONVERT(float, h1)) * (1.0f / 16777216.0f);
 #else
     const vfloat dxdy = dx * dy;
-    const vfloat v = dxdy * VLOAD(p11) + (dy - dxdy) * VLOAD(p10) + (dx - dxdy) * VLOAD(p01) +
-                     (1.0f - dx - dy + dxdy) * VLOAD(p00);
+    const vfloat v = dxdy * q11 + (dy - dxdy) * q10 + (dx - dxdy) * q01 +
+                     (1.0f - dx - dy + dxdy) * q00;
 #endif
     return VSEL((vfloat)0.0f, v, active);
 }
@@ -186,9 +224,7 @@ static inline vfloat map_interp_cache_v(__global const map_cache_t *restrict img
 /* pixel x of each lane of the block starting at x0 */
 static inline vint map_lane_x(const int x0)
 {
-    int xs[LSD_VEC];
-    VLANE_LOOP(l) xs[l] = x0 + l;
-    return VLOAD(xs);
+    return (vint)x0 + VIOTA;
 }
 
 /* The rows a 5x5 window stage (check, fill, regularise) emits once input row r of its band

@@ -60,7 +60,7 @@ static inline void map_depth_block(const map_epl e, const map_match *m, const in
     }
     /* the matches as lanes */
     float a_best[LSD_VEC], a_second[LSD_VEC], a_pre[LSD_VEC], a_post[LSD_VEC];
-    float a_dpre[LSD_VEC], a_dpost[LSD_VEC], a_bx[LSD_VEC], a_by[LSD_VEC], a_x[LSD_VEC];
+    float a_dpre[LSD_VEC], a_dpost[LSD_VEC], a_bx[LSD_VEC], a_by[LSD_VEC];
     int a_ib[LSD_VEC], a_is[LSD_VEC], a_n[LSD_VEC];
     VLANE_LOOP(l) {
         a_best[l] = m[l].err_best;
@@ -74,7 +74,6 @@ static inline void map_depth_block(const map_epl e, const map_match *m, const in
         a_ib[l] = m[l].i_best;
         a_is[l] = m[l].i_second;
         a_n[l] = m[l].n;
-        a_x[l] = (float)(x0 + l);
     }
     const vint scan = e.code == MAP_CODE_SCAN;
     const vfloat err_second = VLOAD(a_second);
@@ -116,7 +115,7 @@ static inline void map_depth_block(const map_epl e, const map_match *m, const in
     const vint not_found_after = E > LSD_MAX_ERROR_STEREO + sqrt(e.grad_along) * 20.0f;
 
     /* 5: inverse depth, along the dominant axis of the line */
-    const vfloat q0 = u.fxi * VLOAD(a_x) + u.cxi;
+    const vfloat q0 = u.fxi * VCONVERT(float, map_lane_x(x0)) + u.cxi;
     const float q1 = u.fyi * (float)y + u.cyi;
     /* (q2 = 1: the last term of each dot product is the matrix entry itself) */
     const vfloat dot0 = (q0 * u.r00 + q1 * u.r01) + u.r02;

@@ -11,7 +11,8 @@
  *   3. pInf = K R K^-1 (x, y, 1), lambda = (pInf_2 / prior + kt_2) prior.
  *   4. the keyframe samples x +- 2 e lambda inside (0, w-2) x (0, h-2) and 0.7 < lambda < 1.4,
  *      else CODE_OOB.
- *   5. keyframe samples K_-2 .. K_+2 at (x, y) + k lambda e through map_interp_cache.
+ *   5. keyframe samples K_-2 .. K_+2 at (x, y) + k lambda e through map_interp_cache (computed
+ *      after step 9, only for the lanes that passed every check: they decide nothing).
  *   6. near end pClose (max idepth, moved in front of the camera if behind), far end pFar (min
  *      idepth): pFar behind or max < min -> CODE_OOB; NaN -> CODE_ARITH.
  *   7. L = |pClose - pFar| (not > 0 or inf -> CODE_ARITH), cropped to 30 px, unit step, one step
@@ -36,7 +37,8 @@
  * Parameters: MAP_UNROLL, MAP_CU, MAP_FIXED_POINT
  *
  * Function API (the fused kernel): map_epipolar_block(c, row, bx, u, kf_cache, &e, jobs) fills
- * the map_epl block and jobs[l] for lane l (n == 0: no job for that lane, all fields 0);
+ * the map_epl block and jobs[l] for lane l (n == 0: no job for that lane, its other fields
+ * unspecified);
  * map_epipolar_end_job() is the end marker.
  */
 #include "mapping/channels.h"
@@ -96,11 +98,7 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
         const vfloat zero = (vfloat)0.0f;
         map_epl_pass(c, code, e);
         e->epx = e->epy = e->lambda = e->epl_length = e->sx = e->sy = e->grad_along = zero;
-        VLANE_LOOP(l) {
-            jobs[l].px = jobs[l].py = jobs[l].sx = jobs[l].sy = 0.0f;
-            for (int m = 0; m < 5; ++m) jobs[l].k[m] = 0.0f;
-            jobs[l].n = 0;
-        }
+        VLANE_LOOP(l) jobs[l].n = 0;
         return;
     }
 
@@ -153,15 +151,7 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
                  MAP_CODE_OOB);
     map_epl_fail(&code, &pending, !((lambda > 0.7f) & (lambda < 1.4f)), MAP_CODE_OOB);
 
-    /* 5. the five keyframe samples K_-2 .. K_+2 (gathered per lane, interpolated per block) */
-    const vfloat ex1 = epx * lambda;
-    const vfloat ey1 = epy * lambda;
-    const vint sampled = pending != 0;
-    const vfloat km2 = map_interp_cache_v(kf_cache, u.width, first_x, first_y, sampled);
-    const vfloat km1 = map_interp_cache_v(kf_cache, u.width, xf - ex1, yf - ey1, sampled);
-    const vfloat k0 = map_interp_cache_v(kf_cache, u.width, xf, yf, sampled);
-    const vfloat kp1 = map_interp_cache_v(kf_cache, u.width, xf + ex1, yf + ey1, sampled);
-    const vfloat kp2 = map_interp_cache_v(kf_cache, u.width, last_x, last_y, sampled);
+    /* 5. (the keyframe samples: after step 9, for the lanes still pending) */
 
     /* 6. near and far end of the search segment in the reference frame */
     vfloat pc0 = pinf0 + u.kt0 * mx;
@@ -211,12 +201,12 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     const vint close_out = map_epl_outside(pcx, pcy, lo, hx, hy);
     const vint xlo = pcx <= lo;
     const vint xs = xlo | (pcx >= hx);
-    const vfloat tx = VSEL((hx - pcx) / incx, (lo - pcx) / incx, xlo);
+    const vfloat tx = (VSEL((vfloat)hx, (vfloat)lo, xlo) - pcx) / incx; /* one division */
     pcx = VSEL(pcx, pcx + tx * incx, xs); /* tx, xs come from the old pcx */
     pcy = VSEL(pcy, pcy + tx * incy, xs);
     const vint ylo = pcy <= lo;
     const vint ys = ylo | (pcy >= hy);
-    const vfloat ty = VSEL((hy - pcy) / incy, (lo - pcy) / incy, ylo);
+    const vfloat ty = (VSEL((vfloat)hy, (vfloat)lo, ylo) - pcy) / incy;
     pcx = VSEL(pcx, pcx + ty * incx, ys); /* ty, ys come from the old pcy */
     pcy = VSEL(pcy, pcy + ty * incy, ys);
     const vfloat fx = pcx - pfx;
@@ -242,20 +232,34 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     }
     map_epl_fail(&code, &pending, n > MAP_MAX_STEPS, MAP_CODE_ARITH);
 
-    /* 10. squared keyframe gradient along the line (sample distance lambda) */
-    vfloat t = kp2 - kp1;
-    vfloat grad = t * t;
-    t = kp1 - k0;
-    grad = grad + t * t;
-    t = k0 - km1;
-    grad = grad + t * t;
-    t = km1 - km2;
-    grad = grad + t * t;
-    grad = grad / (lambda * lambda);
+    /* 5. the five keyframe samples K_-2 .. K_+2 at (x, y) + k lambda e (gathered per lane,
+     * interpolated per block), only for the lanes that passed every check: they decide nothing
+     * above, so sampling them last skips the gathers of blocks whose lanes all failed.
+     * 10. squared keyframe gradient along the line (sample distance lambda) */
+    const vfloat zero = (vfloat)0.0f;
+    vfloat km2 = zero, km1 = zero, k0 = zero, kp1 = zero, kp2 = zero, grad = zero;
+    if (VANY(pending)) {
+        const vfloat ex1 = epx * lambda;
+        const vfloat ey1 = epy * lambda;
+        const vint sampled = pending != 0;
+        km2 = map_interp_cache_v(kf_cache, u.width, first_x, first_y, sampled);
+        km1 = map_interp_cache_v(kf_cache, u.width, xf - ex1, yf - ey1, sampled);
+        k0 = map_interp_cache_v(kf_cache, u.width, xf, yf, sampled);
+        kp1 = map_interp_cache_v(kf_cache, u.width, xf + ex1, yf + ey1, sampled);
+        kp2 = map_interp_cache_v(kf_cache, u.width, last_x, last_y, sampled);
+        vfloat t = kp2 - kp1;
+        grad = t * t;
+        t = kp1 - k0;
+        grad = grad + t * t;
+        t = k0 - km1;
+        grad = grad + t * t;
+        t = km1 - km2;
+        grad = grad + t * t;
+        grad = grad / (lambda * lambda);
+    }
 
     /* 11. outputs */
     const vint scan = pending;
-    const vfloat zero = (vfloat)0.0f;
     map_epl_pass(c, code, e);
     e->epx = VSEL(zero, epx, scan);
     e->epy = VSEL(zero, epy, scan);
@@ -277,6 +281,10 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     VSTORE(incx, jsx);
     VSTORE(incy, jsy);
     VSTORE(VSEL((vint)0, n, scan), jn);
+    if (!VANY(scan)) { /* no lane scans: only the lengths matter */
+        VLANE_LOOP(l) jobs[l].n = 0;
+        return;
+    }
     VLANE_LOOP(l) {
         const int on = jn[l] > 0;
         jobs[l].px = on ? jpx[l] : 0.0f;

@@ -27,31 +27,22 @@ static inline void map_fetch_group(__global const map_cache_t *restrict ref, con
 {
     const fvint ix = VCONVERTN(int, MAP_FU, pts.x); /* round towards zero, as (int) */
     const fvint iy = VCONVERTN(int, MAP_FU, pts.y);
-    int xs[MAP_FU], ys[MAP_FU];
-    VSTOREN(MAP_FU, ix, xs);
-    VSTOREN(MAP_FU, iy, ys);
-    map_cache_t q00[MAP_FU], q01[MAP_FU], q10[MAP_FU], q11[MAP_FU];
-    for (int l = 0; l < MAP_FU; ++l) { /* the gather, lane by lane: two row reads of two pixels */
-        __global const map_cache_t *bp = ref + (ys[l] * width + xs[l]); /* int offset: 32-bit gathers */
-        q00[l] = bp[0];
-        q01[l] = bp[1];
-        q10[l] = bp[width];
-        q11[l] = bp[width + 1];
-    }
+    VTYPEN(MAP_CACHE_T, MAP_FU) q00, q01, q10, q11; /* two row reads of two pixels per lane */
+    MAP_GATHER_WINDOW(MAP_FU, ref, width, ix, iy, q00, q01, q10, q11);
     const fvfloat fx = pts.x - VCONVERTN(float, MAP_FU, ix);
     const fvfloat fy = pts.y - VCONVERTN(float, MAP_FU, iy);
 #if MAP_FIXED_POINT
-    win->p00 = VCONVERTN(int, MAP_FU, VLOADN(MAP_FU, q00));
-    win->p01 = VCONVERTN(int, MAP_FU, VLOADN(MAP_FU, q01));
-    win->p10 = VCONVERTN(int, MAP_FU, VLOADN(MAP_FU, q10));
-    win->p11 = VCONVERTN(int, MAP_FU, VLOADN(MAP_FU, q11));
+    win->p00 = VCONVERTN(int, MAP_FU, q00);
+    win->p01 = VCONVERTN(int, MAP_FU, q01);
+    win->p10 = VCONVERTN(int, MAP_FU, q10);
+    win->p11 = VCONVERTN(int, MAP_FU, q11);
     win->fx = VCONVERTN(int, MAP_FU, fx * 256.0f); /* truncation, as (int) */
     win->fy = VCONVERTN(int, MAP_FU, fy * 256.0f);
 #else
-    win->p00 = VLOADN(MAP_FU, q00);
-    win->p01 = VLOADN(MAP_FU, q01);
-    win->p10 = VLOADN(MAP_FU, q10);
-    win->p11 = VLOADN(MAP_FU, q11);
+    win->p00 = q00;
+    win->p01 = q01;
+    win->p10 = q10;
+    win->p11 = q11;
     win->fx = fx;
     win->fy = fy;
 #endif

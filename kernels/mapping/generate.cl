@@ -37,15 +37,9 @@ static inline int map_generate_groups(const int n)
 static inline void map_generate_positions(const map_job job, const int g, map_points *pts)
 {
     const int samples = job.n + 4;
-    float offset[MAP_FU];
-    int valid[MAP_FU];
-    for (int l = 0; l < MAP_FU; ++l) {
-        const int j = g * MAP_FU + l;
-        offset[l] = (float)(j - 2);
-        valid[l] = j < samples ? 1 : 0;
-    }
-    const fvfloat t = VLOADN(MAP_FU, offset);
-    const fvint v = VLOADN(MAP_FU, valid);
+    const fvint j = (fvint)(g * MAP_FU) + VIOTAN(MAP_FU); /* sample index of each lane */
+    const fvfloat t = VCONVERTN(float, MAP_FU, j - 2);
+    const fvint v = VSEL((fvint)0, (fvint)1, j < samples);
     const fvint pad = v == 0;
     pts->x = VSEL(job.px + t * job.sx, (fvfloat)job.px, pad);
     pts->y = VSEL(job.py + t * job.sy, (fvfloat)job.py, pad);

@@ -48,14 +48,48 @@ static inline void map_lpu_store(float *s, const int g, const map_samples smp)
     if ((g + 1) * MAP_FU <= MAP_LPU_BUF) VSTOREN(MAP_FU, smp.value, s + g * MAP_FU);
 }
 
-/* The scan of one job over its samples s[0 .. n + 3] (s holds MAP_LPU_BUF floats). */
+/* The scan of one job over its samples s[0 .. n + 3] (s holds MAP_LPU_BUF floats).
+ *
+ * With MAP_FU >= 8 the sequential best / second-best loop is replaced by two reductions that give
+ * the same answer: each step's key is (bits of E_i) << 32 | i, which orders like (E_i, i) because
+ * E_i >= 0 (a sum of squares; steps whose E_i is NaN or +inf never win in the loop and get the
+ * largest key). The loop's best is the smallest key; its second is the smallest key of the other
+ * steps (for j < i_best it holds the earlier minimum, for j > i_best anything strictly smaller
+ * replaces it, so it is the minimum of the others, ties to the earlier step). Keys are kept as
+ * lane-wise smallest and second smallest over the step groups, so the second is the minimum over
+ * the lanes with the best's lane replaced by its second. */
 static inline void map_lpu_scan(const map_job job, const float *s, map_match *m)
 {
     const int n = min(job.n, MAP_MAX_STEPS);
     float E[MAP_LPU_STEPS];
     float C[MAP_LPU_STEPS + 1]; /* C[i] for step i >= 1 */
+#if MAP_FU >= 8
+    typedef VTYPEN(ulong, MAP_FU) fvulong;
+    fvulong k1 = (fvulong)ULONG_MAX; /* lane-wise smallest key */
+    fvulong k2 = (fvulong)ULONG_MAX; /* lane-wise second smallest */
+#endif
     for (int i0 = 0; i0 < n; i0 += MAP_FU) {
         /* a_m: e_m of steps i0 .. i0 + FU - 1; b_m: e_m of the steps one later */
+#if MAP_FU >= 8
+        /* the two whole groups that hold samples i0 .. i0 + 2 FU - 1, slid in registers */
+        const fvfloat lo = VLOADN(MAP_FU, s + i0);
+        const fvfloat hi = VLOADN(MAP_FU, s + i0 + MAP_FU);
+        const fvfloat s1 = VSLIDEN(MAP_FU, lo, hi, 1);
+        const fvfloat s2 = VSLIDEN(MAP_FU, lo, hi, 2);
+        const fvfloat s3 = VSLIDEN(MAP_FU, lo, hi, 3);
+        const fvfloat s4 = VSLIDEN(MAP_FU, lo, hi, 4);
+        const fvfloat s5 = VSLIDEN(MAP_FU, lo, hi, 5);
+        const fvfloat a0 = lo - job.k[0];
+        const fvfloat a1 = s1 - job.k[1];
+        const fvfloat a2 = s2 - job.k[2];
+        const fvfloat a3 = s3 - job.k[3];
+        const fvfloat a4 = s4 - job.k[4];
+        const fvfloat b0 = s1 - job.k[0];
+        const fvfloat b1 = s2 - job.k[1];
+        const fvfloat b2 = s3 - job.k[2];
+        const fvfloat b3 = s4 - job.k[3];
+        const fvfloat b4 = s5 - job.k[4];
+#else
         const fvfloat a0 = VLOADN(MAP_FU, s + i0) - job.k[0];
         const fvfloat a1 = VLOADN(MAP_FU, s + i0 + 1) - job.k[1];
         const fvfloat a2 = VLOADN(MAP_FU, s + i0 + 2) - job.k[2];
@@ -66,9 +100,31 @@ static inline void map_lpu_scan(const map_job job, const float *s, map_match *m)
         const fvfloat b2 = VLOADN(MAP_FU, s + i0 + 3) - job.k[2];
         const fvfloat b3 = VLOADN(MAP_FU, s + i0 + 4) - job.k[3];
         const fvfloat b4 = VLOADN(MAP_FU, s + i0 + 5) - job.k[4];
-        VSTOREN(MAP_FU, a4 * a4 + a3 * a3 + a2 * a2 + a1 * a1 + a0 * a0, E + i0);
+#endif
+        const fvfloat e = a4 * a4 + a3 * a3 + a2 * a2 + a1 * a1 + a0 * a0;
+        VSTOREN(MAP_FU, e, E + i0);
         VSTOREN(MAP_FU, b4 * a4 + b3 * a3 + b2 * a2 + b1 * a1 + b0 * a0, C + i0 + 1);
+#if MAP_FU >= 8
+        const fvint idx = (fvint)i0 + VIOTAN(MAP_FU);
+        const fvulong key =
+            (VCONVERTN(ulong, MAP_FU, LSD_CAT(as_uint, MAP_FU)(e)) << 32) |
+            VCONVERTN(ulong, MAP_FU, LSD_CAT(as_uint, MAP_FU)(idx));
+        const fvulong k = VSEL((fvulong)ULONG_MAX, key,
+                               VCONVERTN(long, MAP_FU, (idx < n) & (e < INFINITY)));
+        const fvulong hi_k = VSEL(k1, k, k > k1); /* max(k1, k) */
+        k2 = VSEL(k2, hi_k, hi_k < k2);
+        k1 = VSEL(k1, k, k < k1);
+#endif
     }
+#if MAP_FU >= 8
+    const ulong kb = VHMIN_ULONGN(MAP_FU, k1);
+    const int i_best = kb == ULONG_MAX ? -1 : (int)(uint)kb;
+    const float best = kb == ULONG_MAX ? INFINITY : as_float((uint)(kb >> 32));
+    const fvulong others = VSEL(k1, k2, VCONVERTN(long, MAP_FU, VIOTAN(MAP_FU) == (fvint)(i_best & (MAP_FU - 1))));
+    const ulong ks = VHMIN_ULONGN(MAP_FU, others);
+    const int i_second = ks == ULONG_MAX ? -1 : (int)(uint)ks;
+    const float second = ks == ULONG_MAX ? INFINITY : as_float((uint)(ks >> 32));
+#else
     float best = INFINITY;
     float second = INFINITY;
     int i_best = -1;
@@ -82,6 +138,7 @@ static inline void map_lpu_scan(const map_job job, const float *s, map_match *m)
         best = new_best ? e : best;
         i_best = new_best ? i : i_best;
     }
+#endif
     const int has_pre = i_best >= 1;
     const int has_post = i_best >= 0 && i_best < n - 1;
     m->err_best = best;

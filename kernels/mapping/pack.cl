@@ -62,13 +62,50 @@ static inline void map_pack_block(const map_px p, const size_t i0,
     VSTORE(VSEL((vfloat)-1.0f, p.h.svar, depth_set), depth_var + i0);
     VSTORE(VLOAD(heat + i0) + VMASK01(scanned), heat + i0);
 
-    /* records, one lane at a time */
+    /* records */
+    const vint f_valid = VMASK01(valid);
+    const vint f_bl = VCLAMP(p.h.blacklisted, -128, 127);
+    const vint f_validity = VCLAMP(p.h.validity, 0, 255);
+    const vint f_op = VCLAMP(p.h.opcode, 0, 255);
+#if MAP_UNROLL == 16 && defined(__ENDIAN_LITTLE__)
+    /* the mirror of map_unpack_block: the six field vectors interleaved into the 96 words of the
+     * 16 records by register shuffles, written as six 16-word vectors */
+    uint16 f[6];
+    f[0] = as_uint16(f_valid | ((f_bl & 0xff) << 8) | (f_validity << 16) | (f_op << 24));
+    f[1] = as_uint16(p.h.next_stereo);
+    f[2] = as_uint16(p.h.idepth);
+    f[3] = as_uint16(p.h.var);
+    f[4] = as_uint16(p.h.sidepth);
+    f[5] = as_uint16(p.h.svar);
+    __global uint *words = (__global uint *)(records_out + i0);
+#define MAP_PACK_IX(j, k, fa)                                                                    \
+    ((16 * (k) + (j)) % 6 == (fa) ? (16 * (k) + (j)) / 6                                         \
+                                  : ((16 * (k) + (j)) % 6 == (fa) + 1 ? 16 + (16 * (k) + (j)) / 6 : -1))
+#define MAP_PACK_MERGE_AB(j, k, q) \
+    ((16 * (k) + (j)) % 6 < 2 ? (j) : ((16 * (k) + (j)) % 6 < 4 ? 16 + (j) : -1))
+#define MAP_PACK_MERGE_C(j, k, q) ((16 * (k) + (j)) % 6 < 4 ? (j) : 16 + (j))
+#define MAP_PACK_WORDS(k)                                                                        \
+    VSTOREN(16,                                                                                  \
+            VSHUFFLE2_16(VSHUFFLE2_16(VSHUFFLE2_16(f[0], f[1], LSD_LANES16(MAP_PACK_IX, k, 0)),  \
+                                      VSHUFFLE2_16(f[2], f[3], LSD_LANES16(MAP_PACK_IX, k, 2)),  \
+                                      LSD_LANES16(MAP_PACK_MERGE_AB, k, 0)),                     \
+                         VSHUFFLE2_16(f[4], f[5], LSD_LANES16(MAP_PACK_IX, k, 4)),               \
+                         LSD_LANES16(MAP_PACK_MERGE_C, k, 0)),                                   \
+            words + 16 * (k))
+    MAP_PACK_WORDS(0);
+    MAP_PACK_WORDS(1);
+    MAP_PACK_WORDS(2);
+    MAP_PACK_WORDS(3);
+    MAP_PACK_WORDS(4);
+    MAP_PACK_WORDS(5);
+#else
+    /* one lane at a time */
     int valid_l[LSD_VEC], bl_l[LSD_VEC], validity_l[LSD_VEC], op_l[LSD_VEC];
     float next_l[LSD_VEC], id_l[LSD_VEC], var_l[LSD_VEC], sid_l[LSD_VEC], svar_l[LSD_VEC];
-    VSTORE(VMASK01(valid), valid_l);
-    VSTORE(VCLAMP(p.h.blacklisted, -128, 127), bl_l);
-    VSTORE(VCLAMP(p.h.validity, 0, 255), validity_l);
-    VSTORE(VCLAMP(p.h.opcode, 0, 255), op_l);
+    VSTORE(f_valid, valid_l);
+    VSTORE(f_bl, bl_l);
+    VSTORE(f_validity, validity_l);
+    VSTORE(f_op, op_l);
     VSTORE(p.h.next_stereo, next_l);
     VSTORE(p.h.idepth, id_l);
     VSTORE(p.h.var, var_l);
@@ -87,6 +124,7 @@ static inline void map_pack_block(const map_px p, const size_t i0,
         r.svar = svar_l[l];
         records_out[i0 + l] = r;
     }
+#endif
 
     /* counts: one compare per bin, all lanes at once */
     const vint outcome = p.h.opcode & MAP_OP_OUTCOME_MASK;

@@ -18,6 +18,42 @@
 #include "mapping/channels.h"
 #include "mapping/common.h"
 
+#if MAP_UNROLL == 16 && defined(__ENDIAN_LITTLE__)
+/* 16 records are 96 32-bit words, read as six 16-word vectors w0..w5 (the thesis's wide memory
+ * words); word f of record l is word 6 l + f. Field f of the 16 lanes is sliced out by register
+ * shuffles: of each pair (w0, w1), (w2, w3), (w4, w5) the lanes whose word lies in it, then the
+ * three merged. No per-record scalar loads, no array round trip. */
+#define MAP_UNPACK_IX(l, f, base) \
+    ((6 * (l) + (f)) >= (base) && (6 * (l) + (f)) < (base) + 32 ? 6 * (l) + (f) - (base) : -1)
+#define MAP_UNPACK_MERGE_AB(l, f, q) \
+    (6 * (l) + (f) < 32 ? (l) : (6 * (l) + (f) < 64 ? 16 + (l) : -1))
+#define MAP_UNPACK_MERGE_C(l, f, q) (6 * (l) + (f) < 64 ? (l) : 16 + (l))
+#define MAP_UNPACK_FIELD(w, f)                                                                   \
+    VSHUFFLE2_16(VSHUFFLE2_16(VSHUFFLE2_16(w[0], w[1], LSD_LANES16(MAP_UNPACK_IX, f, 0)),        \
+                              VSHUFFLE2_16(w[2], w[3], LSD_LANES16(MAP_UNPACK_IX, f, 32)),       \
+                              LSD_LANES16(MAP_UNPACK_MERGE_AB, f, 0)),                           \
+                 VSHUFFLE2_16(w[4], w[5], LSD_LANES16(MAP_UNPACK_IX, f, 64)),                    \
+                 LSD_LANES16(MAP_UNPACK_MERGE_C, f, 0))
+
+static inline void map_unpack_block(__global const map_record *restrict rec,
+                                    __global const float *restrict img, map_unpacked *out)
+{
+    __global const uint *words = (__global const uint *)rec;
+    uint16 w[6];
+    for (int k = 0; k < 6; ++k) w[k] = VLOADN(16, words + 16 * k);
+    const int16 head = as_int16(MAP_UNPACK_FIELD(w, 0)); /* valid, blacklisted, validity, opcode */
+    out->h.valid = head & 0xff;
+    out->h.blacklisted = (head << 16) >> 24; /* byte 1, sign-extended (char) */
+    out->h.validity = (head >> 16) & 0xff;
+    out->h.opcode = (head >> 24) & 0xff;
+    out->h.next_stereo = as_float16(MAP_UNPACK_FIELD(w, 1));
+    out->h.idepth = as_float16(MAP_UNPACK_FIELD(w, 2));
+    out->h.var = as_float16(MAP_UNPACK_FIELD(w, 3));
+    out->h.sidepth = as_float16(MAP_UNPACK_FIELD(w, 4));
+    out->h.svar = as_float16(MAP_UNPACK_FIELD(w, 5));
+    out->intensity = VLOAD(img);
+}
+#else
 /* One block: the MAP_UNROLL records and intensities starting at rec / img. */
 static inline void map_unpack_block(__global const map_record *restrict rec,
                                     __global const float *restrict img, map_unpacked *out)
@@ -47,6 +83,7 @@ static inline void map_unpack_block(__global const map_record *restrict rec,
     out->h.svar = VLOAD(svar);
     out->intensity = VLOAD(img);
 }
+#endif
 
 #ifndef LSD_FUNCTIONS_ONLY
 STAGE_KERNEL void map_unpack(const map_update u, __global const int *restrict bands,

@@ -186,7 +186,7 @@ def job_namer(jobs_ref_pixels):
 @pytest.mark.parametrize("name", SCENARIOS)
 @pytest.mark.parametrize("fixed_point", [0, 1])
 @pytest.mark.parametrize("cu", [1, 2])
-@pytest.mark.parametrize("unroll", [1, 8])
+@pytest.mark.parametrize("unroll", [1, 8, 16])
 def test_epipolar_matches_reference_per_compute_unit(runtime, inputs, name, unroll, cu,
                                                      fixed_point):
     checked, u, img = inputs[name]

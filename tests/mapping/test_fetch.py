@@ -45,7 +45,7 @@ def _run(runtime, pair, update, cache, groups, cu, fast_unroll, fixed_point):
 
 @pytest.mark.parametrize("fixed_point", [0, 1])
 @pytest.mark.parametrize("cu", [1, 2])
-@pytest.mark.parametrize("fast_unroll", [1, 8])
+@pytest.mark.parametrize("fast_unroll", [1, 8, 16])
 def test_fetch_matches_reference(runtime, pair, update, scans, fast_unroll, cu, fixed_point):
     cache = ref_cache(pair, fixed_point)
     chains = [fast_chain(scans.jobs[i], cache, fast_unroll)

@@ -56,6 +56,8 @@ def crafted_cases() -> list[Case]:
     second_far = _dip(30, 5)
     second_far[20:25] = 1.0
     v = np.abs(np.arange(24, dtype=f32) - 12)                   # E minimal at step 10
+    nan_head = _dip(n, 6)
+    nan_head[1] = np.nan
     return [
         Case("one_step", rng.uniform(0, 255, 5).astype(f32), rng.uniform(0, 255, 5).astype(f32),
              {"i_best": 0, "i_second": -1, "err_second": INF, "err_pre": -1, "err_post": -1,
@@ -80,6 +82,8 @@ def crafted_cases() -> list[Case]:
               "diff_post": 0}),
         Case("flat", np.full(n + 4, 3, f32), zeros,
              {"i_best": 0, "i_second": 1, "err_best": 45, "err_second": 45}),
+        Case("nan_first_steps", nan_head, zeros,  # steps 0 and 1 are NaN: never best or second
+             {"i_best": 6, "i_second": 5, "err_best": 0, "err_second": 100, "err_pre": 100}),
         Case("nan_samples", np.full(n + 4, 3, f32), np.full(5, np.nan, f32),
              {"i_best": -1, "i_second": -1, "err_best": INF, "err_pre": -1, "err_post": -1,
               "diff_pre": -1, "diff_post": -1}),
@@ -128,7 +132,7 @@ def _run(runtime, pair, update, jobs_per_cu, groups_per_cu, cu, fast_unroll):
 
 
 @pytest.mark.parametrize("cu", [1, 2])
-@pytest.mark.parametrize("fast_unroll", [1, 8])
+@pytest.mark.parametrize("fast_unroll", [1, 8, 16])
 def test_lpu_matches_reference(runtime, pair, update, scans, fast_unroll, cu):
     cjobs, cvalues = crafted_jobs(crafted_cases())
     cgroups = sample_groups(cjobs, cvalues, fast_unroll)
@@ -146,13 +150,14 @@ def test_lpu_matches_reference(runtime, pair, update, scans, fast_unroll, cu):
         assert_same(got[c], expected[c], f"cu {c} ch_lpu_to_depth")
 
 
+@pytest.mark.parametrize("fast_unroll", [4, 8, 16])  # 4: the sequential loop; 8, 16: the reductions
 @pytest.mark.parametrize("case", crafted_cases(), ids=lambda c: c.name)
-def test_lpu_crafted_error_curve_has_the_known_match(runtime, pair, update, case):
-    """Each crafted curve alone through the kernel (8 lanes): the known fields, and the
-    reference agreeing with the kernel bit for bit."""
+def test_lpu_crafted_error_curve_has_the_known_match(runtime, pair, update, case, fast_unroll):
+    """Each crafted curve alone through the kernel: the known fields, and the reference agreeing
+    with the kernel bit for bit."""
     jobs, values = crafted_jobs([case])
     got = _run(runtime, pair, update, [jobs], [np.concatenate(
-        [sample_groups(jobs, values, 8), _end_group(8)])], 1, 8)[0]
+        [sample_groups(jobs, values, fast_unroll), _end_group(fast_unroll)])], 1, fast_unroll)[0]
     assert_same(got, map_lpu(jobs, values, sample_offsets(jobs)), case.name)
     for field, want in case.expect.items():
         assert got[field][0] == want, f"{case.name}: {field} = {got[field][0]!r}, expected {want!r}"
