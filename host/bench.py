@@ -97,13 +97,50 @@ def bench_tracking(args, rt, params: dict) -> dict:
     return result
 
 
+def _replay_updates(rt, pipe, capture: list, repeats: int) -> list[float]:
+    """Each captured update run ``repeats`` more times on its very inputs: the median time of each.
+
+    The work of an update depends only on its inputs, so the spread of one update's repeats is the
+    machine's own noise (this VM's speed drifts by tens of percent within seconds); the median
+    keeps the update-to-update variation that the percentiles are meant to show. The repeats are
+    whole passes over the captured updates, so one update's runs lie seconds apart, not in the
+    same slow (or fast) moment of the machine.
+    """
+    import pyopencl as cl
+
+    ctx, q, mf = rt.context, rt.queue, cl.mem_flags
+    bufs: dict[str, cl.Buffer] = {}
+
+    def upload(name: str, a: np.ndarray) -> cl.Buffer:
+        a = np.ascontiguousarray(a)
+        if name not in bufs or bufs[name].size != a.nbytes:
+            bufs[name] = cl.Buffer(ctx, mf.READ_WRITE, a.nbytes)
+        cl.enqueue_copy(q, bufs[name], a)
+        return bufs[name]
+
+    heat = np.empty((pipe.height, pipe.width), np.int32)
+    cl.enqueue_copy(q, heat, pipe.heat, is_blocking=True)  # the run's heat map stays as it was
+    times: list[list[float]] = [[] for _ in capture]
+    for _ in range(repeats):
+        for k, (rec, kfi, kfc, refc, flags, u) in enumerate(capture):
+            args = (upload("records", rec), upload("records_out", rec), upload("kf_image", kfi),
+                    upload("kf_cache", kfc), upload("ref_cache", refc),
+                    None if flags is None else upload("flags", np.ascontiguousarray(flags, np.uint8)),
+                    u)
+            times[k].append(pipe.update(*args).ms)
+    cl.enqueue_copy(q, pipe.heat, heat, is_blocking=True)
+    return [float(np.median(t)) for t in times]
+
+
 def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict:
     """Time keyframe updates of the mapping core on a sequence mapped with ground-truth poses.
 
-    One untimed warm-up pass over the frames, then a timed pass; every update of the timed pass
-    counts (``map_ms``: one whole update, observe + fill + regularise + setDepth, kernels and the
-    statistics read-back). The first ``reference_frames`` updates are repeated with the NumPy
-    reference on the very same inputs.
+    One untimed warm-up pass over the frames, then a timed pass whose every update counts
+    (``map_ms``: one whole update, observe + fill + regularise + setDepth, kernels and the
+    statistics read-back). With ``repeats`` > 1 each update of the timed pass is then run that many
+    more times on its very inputs and ``map_ms_*`` are percentiles over the updates of each
+    update's median (``map_ms_single_pass_*``: the timed pass alone). The first
+    ``reference_frames`` updates are repeated with the NumPy reference on the very same inputs.
     """
     from .cli import _groundtruth_matrices
     from .datasets import open_sequence
@@ -125,7 +162,11 @@ def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict
     for f in frames:
         system.process(f)
     updates = [m for m in system.map_records if m.kind == "update"]
-    ms = _percentiles([m.ms for m in updates])
+    single = _percentiles([m.ms for m in updates])
+    repeats = int(getattr(args, "repeats", 1))
+    per_update = _replay_updates(rt, system.depth.pipe, system.depth.capture, repeats) \
+        if repeats > 1 else [m.ms for m in updates]
+    ms = _percentiles(per_update)
     hist = np.sum([m.stats["scan_steps_histogram"] for m in updates], axis=0)
     steps = np.repeat(np.arange(len(hist)), hist)[hist[0]:] if hist.sum() > hist[0] else np.zeros(1)
     ref_ms = []
@@ -145,6 +186,11 @@ def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict
         "map_ms_p99": ms["p99"],
         "map_ms_mean": ms["mean"],
         "p99_over_median": ms["p99"] / ms["median"],
+        "repeats": repeats,
+        "map_ms_per_update": [round(v, 3) for v in per_update],
+        "map_ms_single_pass_median": single["median"],
+        "map_ms_single_pass_p95": single["p95"],
+        "map_ms_single_pass_p99": single["p99"],
         "reference_ms_median": float(np.median(ref_ms)) if ref_ms else None,
         "reference_updates": len(ref_ms),
         "speedup_vs_reference": (float(np.median(ref_ms)) / ms["median"]) if ref_ms else None,

@@ -85,6 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, default=30, help="frames to time (default 30)")
     p.add_argument("--reference-frames", type=int, default=5,
                    help="frames also run through the NumPy reference (default 5)")
+    p.add_argument("--repeats", type=_at_least_one, default=5, metavar="R",
+                   help="mapping: run each timed update R times on its inputs and report "
+                        "percentiles of the per-update medians (default 5; 1: the single pass)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     _add_sequence_args(p)
     _add_device_args(p)
@@ -93,6 +96,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("params", help="print the tunable parameters")
     p.add_argument("--what", choices=("tracking", "mapping"), default="tracking")
     return ap
+
+
+def _at_least_one(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
 
 
 def _resolve_params(table, tuning, overrides, device_name: str, option: str = "--param") -> dict:

@@ -217,19 +217,23 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
                  MAP_CODE_OOB);
 
     /* 9. scan length: step i >= 1 runs while every earlier one ran and i has not passed pClose.
-     * A lane that stops stays stopped, so the loop may end once no lane runs. */
+     * pFar + (float)i * inc is monotone in i (float products and sums round monotonically), so a
+     * step's test holds for i = 1 .. k and fails after: k is found by bisection over 0 .. 41
+     * (6 rounds) instead of testing the steps one by one (the same n). */
     const vint neg_x = incx < 0.0f;
     const vint neg_y = incy < 0.0f;
-    vint alive = pending;
-    vint n = (vint)1;
-    for (int i = 1; i <= MAP_MAX_STEPS; ++i) {
-        const vfloat fi = (vfloat)(float)i;
+    vint k_lo = (vint)0; /* steps 1 .. k_lo run */
+    vint k_hi = (vint)(MAP_MAX_STEPS + 1);
+    for (int it = 0; it < 6; ++it) {
+        const vint mid = (k_lo + k_hi + 1) >> 1;
+        const vfloat fi = VCONVERT(float, mid);
         const vfloat cx = pfx + fi * incx;
         const vfloat cy = pfy + fi * incy;
-        alive = alive & (neg_x == (cx > pcx)) & (neg_y == (cy > pcy));
-        n = n + VMASK01(alive);
-        if (!VANY(alive)) break;
+        const vint runs = (neg_x == (cx > pcx)) & (neg_y == (cy > pcy));
+        k_lo = VSEL(k_lo, mid, runs);
+        k_hi = VSEL(mid - 1, k_hi, runs);
     }
+    const vint n = k_lo + 1;
     map_epl_fail(&code, &pending, n > MAP_MAX_STEPS, MAP_CODE_ARITH);
 
     /* 5. the five keyframe samples K_-2 .. K_+2 at (x, y) + k lambda e (gathered per lane,
