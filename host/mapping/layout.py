@@ -37,3 +37,12 @@ def blocks_per_cu(band: np.ndarray, compute_units: int, depth: int, height: int,
 def rows_of(image: np.ndarray, r0: int, r1: int) -> np.ndarray:
     """Rows [r0, r1) of an (H, W) per-pixel array, flattened in row-major order."""
     return np.ascontiguousarray(image[r0:r1]).reshape(-1)
+
+
+
+def sum_rows(per_row: np.ndarray) -> np.ndarray:
+    """(H, n) float32 per-row sums -> (n,) float64, the rows added in order (deterministic)."""
+    rows = np.asarray(per_row, np.float64).reshape(len(per_row), -1)
+    if len(rows) == 0:
+        return np.zeros(rows.shape[1], np.float64)
+    return np.add.accumulate(rows, axis=0)[-1]  # accumulate is sequential, unlike sum

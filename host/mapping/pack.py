@@ -2,8 +2,9 @@
 
 Memory arguments (cl.Buffer): ``records_out`` (W*H map_record), ``depth_idepth`` and
 ``depth_var`` (W*H float, the tracking depth), ``stats`` (MAP_CU * MAP_STATS int, written),
-``fstats`` (MAP_CU * MAP_FSTATS float, written) and ``heat`` (W*H int, incremented where a pixel
-was scanned). Compute unit c writes only the rows of its band (and its own stats slots).
+``fstats`` (H * MAP_FSTATS float per output row, written) and ``heat`` (W*H int, incremented
+where a pixel was scanned). Compute unit c writes only the rows of its band (and its own stats
+slots).
 
 Reference: host/reference/mapping/pack.py. Test: tests/mapping/test_pack.py.
 """

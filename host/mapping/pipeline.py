@@ -8,7 +8,8 @@ regularise -> setDepth for a whole keyframe, in either variant:
 * ``fused``: kernels/mapping/fused.cl, the same stage functions in one kernel per compute unit.
 
 Compute units are bands of image rows (host/mapping/layout.py), each with the halo rows its
-three 5x5 windows need; every band writes only its own rows, so results do not depend on MAP_CU.
+three 5x5 windows need; every band writes only its own rows and the float sums are per row, so
+no result depends on MAP_CU or on where the bands split.
 
 The fast part's streams have data-dependent lengths (a keypoint needs 0 to ~40 scan steps). The
 emulated FIFOs are sized from the band and a guess for the samples; when a run overflows one
@@ -60,7 +61,7 @@ class MapUpdateResult:
     """Statistics of one update (summed over compute units in CU order)."""
 
     stats: np.ndarray            #: codes.STATS ints
-    fstats: np.ndarray           #: codes.FSTATS floats (float64 sums of the per-CU float32 sums)
+    fstats: np.ndarray           #: codes.FSTATS floats (float64 sums of the per-row float32 sums)
     ms: float                    #: wall time of the pass (kernels and the statistics read-back)
     reruns: int = 0              #: passes repeated after a fast-part FIFO grew
 
@@ -130,7 +131,7 @@ class MappingPipeline:
         self._heat_backup = cl.Buffer(ctx, MF.READ_WRITE, 4 * n)
         cl.enqueue_fill_buffer(runtime.queue, self.heat, np.int32(0), 0, 4 * n)
         self._stats_host = np.zeros(self.compute_units * codes.STATS, np.int32)
-        self._fstats_host = np.zeros(self.compute_units * codes.FSTATS, np.float32)
+        self._fstats_host = np.zeros((self.height, codes.FSTATS), np.float32)
         self.stats = cl.Buffer(ctx, MF.READ_WRITE, self._stats_host.nbytes)
         self.fstats = cl.Buffer(ctx, MF.READ_WRITE, self._fstats_host.nbytes)
         self._no_flags = cl.Buffer(ctx, MF.READ_ONLY, max(1, (self.width // 2) * (self.height // 2)))
@@ -248,7 +249,7 @@ class MappingPipeline:
             break
         ms = (time.perf_counter() - t0) * 1e3
         stats = self._stats_host.reshape(self.compute_units, codes.STATS).astype(np.int64).sum(axis=0)
-        fstats = self._fstats_host.reshape(self.compute_units, codes.FSTATS).astype(np.float64).sum(axis=0)
+        fstats = layout.sum_rows(self._fstats_host)
         return MapUpdateResult(stats=stats, fstats=fstats, ms=ms, reruns=reruns)
 
     # --- host copies --------------------------------------------------------------------------

@@ -65,7 +65,7 @@
 #define MAP_STAT_DEPTH_SET (MAP_OP_OUTCOMES + 4)    /* 24: pixels written to the tracking depth */
 #define MAP_STAT_STEPS (MAP_OP_OUTCOMES + 5)        /* 25: histogram of scan steps, 0..MAX_STEPS */
 #define MAP_STATS (MAP_STAT_STEPS + MAP_MAX_STEPS + 1)
-/* float sums, per compute unit (MAP_FSTATS floats) */
+/* float statistics, per output row (MAP_FSTATS floats per row; the host adds the rows in order) */
 #define MAP_FSTAT_SIDEPTH_VALID 0  /* sum of smoothed idepth over valid pixels (normalisation) */
 #define MAP_FSTAT_SIDEPTH_SET 1    /* sum of the written tracking idepth (meanIdepth) */
 #define MAP_FSTATS 2

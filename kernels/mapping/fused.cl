@@ -127,9 +127,10 @@ STAGE_KERNEL void map_fused(const map_update u, __global const int *restrict ban
                         map_pack_block(z, (size_t)g * u.width + (size_t)(bx * MAP_UNROLL),
                                        records_out, depth_idepth, depth_var, heat, &acc);
                     }
+                    map_pack_row(&acc, g, fstats);
                 }
             }
         }
     }
-    map_pack_finish(&acc, stats, fstats);
+    map_pack_finish(&acc, stats);
 }

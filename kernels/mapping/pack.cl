@@ -6,27 +6,29 @@
  *   depth_idepth[i], depth_var[i]   the tracking depth (setDepth, facts 8.9): (sidepth, svar)
  *                   where valid && sidepth >= -0.05, else (-1, -1)
  *   heat[i]         += 1 where steps > 0 (the pixel was scanned in this update)
+ * per output row y (written once the row is complete):
+ *   fstats[y * MAP_FSTATS + k]  floats: [0] sidepth over the row's valid pixels and [1] the written
+ *                   tracking idepth over its DEPTH_SET pixels, each one float32 sum in pixel order
+ *                   (a skipped pixel adds +0.0f)
  * and per compute unit c (written once, at the end):
  *   stats[c * MAP_STATS + k]    ints: [0, 20) pixels per outcome (opcode & 31; 20..31 are not
  *                   counted), FILLED / REG_REMOVED / OCCLUDED flag counts, VALID, DEPTH_SET,
  *                   MAP_STAT_STEPS + clamp(steps, 0, MAP_MAX_STEPS) the histogram of scan steps
- *   fstats[c * MAP_FSTATS + k]  floats, each one float32 sum in pixel order (row-major over the
- *                   band, lanes in order): [0] sidepth over valid pixels, [1] the written tracking
- *                   idepth over DEPTH_SET pixels (a skipped pixel adds +0.0f)
- * Integer counts are exact; the float sums are sequential, so a reference that adds the same
- * values in the same order agrees bit for bit.
+ * Integer counts are exact; the float sums are sequential per row, so a reference that adds the
+ * same values in the same order agrees bit for bit, and no output depends on the bands.
  *
  * Channels  : ch_regularize_to_pack (map_px) in: rows [o0, o1), blocks of MAP_UNROLL pixels,
  *             row-major
  * Memory out: records_out, depth_idepth, depth_var, heat (W*H each, only the band's rows are
- *             touched), stats (MAP_CU * MAP_STATS), fstats (MAP_CU * MAP_FSTATS)
- * Arguments : u (map_update: width, height), bands, records_out, depth_idepth, depth_var, stats,
- *             fstats, heat
+ *             touched), stats (MAP_CU * MAP_STATS), fstats (height * MAP_FSTATS, the band's rows)
+ * Arguments : u (map_update: width, height), bands, records_out, depth_idepth, depth_var,
+ *             stats, fstats, heat
  * Parameters: MAP_UNROLL, MAP_CU
  * Functions : map_pack_clear(&acc) once; map_pack_block(px, i0, records_out, depth_idepth,
  *             depth_var, heat, &acc) per block, i0 = y * width + x of its first lane, blocks in
- *             row-major order; map_pack_finish(&acc, stats, fstats) at the end (the fused kernel
- *             calls these; acc is private).
+ *             row-major order; map_pack_row(&acc, y, fstats) after the last block
+ *             of row y; map_pack_finish(&acc, stats) at the end (the fused kernel calls these; acc
+ *             is private).
  * Reference : host/reference/mapping/pack.py. Launcher: host/mapping/pack.py.
  */
 #include "mapping/channels.h"
@@ -37,7 +39,7 @@
 
 typedef struct {
     vint count[MAP_STATS]; /* per-lane partial counts, combined at the end */
-    float sidepth_valid;   /* sequential float sums (MAP_FSTAT_*) */
+    float sidepth_valid;   /* this row's sequential float sums (MAP_FSTAT_*) */
     float sidepth_set;
 } map_pack_acc;
 
@@ -149,9 +151,17 @@ static inline void map_pack_block(const map_px p, const size_t i0,
     }
 }
 
+/* Row y is complete: write its sums, start the next row's. */
+static inline void map_pack_row(map_pack_acc *acc, const int y, __global float *restrict fstats)
+{
+    fstats[(size_t)y * MAP_FSTATS + MAP_FSTAT_SIDEPTH_VALID] = acc->sidepth_valid;
+    fstats[(size_t)y * MAP_FSTATS + MAP_FSTAT_SIDEPTH_SET] = acc->sidepth_set;
+    acc->sidepth_valid = 0.0f;
+    acc->sidepth_set = 0.0f;
+}
+
 /* Write this compute unit's statistics (lanes combined in order; integer sums are exact). */
-static inline void map_pack_finish(const map_pack_acc *acc, __global int *restrict stats,
-                                   __global float *restrict fstats)
+static inline void map_pack_finish(const map_pack_acc *acc, __global int *restrict stats)
 {
     for (int k = 0; k < MAP_STATS; ++k) {
         int lanes[LSD_VEC];
@@ -160,8 +170,6 @@ static inline void map_pack_finish(const map_pack_acc *acc, __global int *restri
         for (int l = 0; l < LSD_VEC; ++l) total += lanes[l];
         stats[(size_t)LSD_CU_ID * MAP_STATS + k] = total;
     }
-    fstats[(size_t)LSD_CU_ID * MAP_FSTATS + MAP_FSTAT_SIDEPTH_VALID] = acc->sidepth_valid;
-    fstats[(size_t)LSD_CU_ID * MAP_FSTATS + MAP_FSTAT_SIDEPTH_SET] = acc->sidepth_set;
 }
 
 #ifndef LSD_FUNCTIONS_ONLY
@@ -176,17 +184,19 @@ STAGE_KERNEL void map_pack(const map_update u, __global const int *restrict band
     int r0, r1;
     map_rows(bands, 3, u.height, &r0, &r1);
     const int nbx = u.width / MAP_UNROLL;
-    const int n_blk = (r1 - r0) * nbx;
     map_pack_acc acc;
     map_pack_clear(&acc);
-    PIPELINE_LOOP
-    for (int i = 0; i < n_blk; ++i) {
-        map_px p;
-        CH_READ(ch_regularize_to_pack, p);
-        map_pack_block(p, (size_t)r0 * u.width + (size_t)i * MAP_UNROLL, records_out,
-                       depth_idepth, depth_var, heat, &acc);
+    for (int r = r0; r < r1; ++r) {
+        PIPELINE_LOOP
+        for (int bx = 0; bx < nbx; ++bx) {
+            map_px p;
+            CH_READ(ch_regularize_to_pack, p);
+            map_pack_block(p, (size_t)r * u.width + (size_t)(bx * MAP_UNROLL), records_out,
+                           depth_idepth, depth_var, heat, &acc);
+        }
+        map_pack_row(&acc, r, fstats);
     }
-    map_pack_finish(&acc, stats, fstats);
+    map_pack_finish(&acc, stats);
     CH_CLOSE_READ(ch_regularize_to_pack);
 }
 #endif

@@ -5,8 +5,8 @@ fill; regularised with occlusion removal), with crafted pixels that need narrowi
 opcode beyond 0..255, valid = 2), the tracking-depth threshold sidepth = -0.05 on both sides,
 steps beyond MAX_STEPS and negative. Each compute unit gets its own rows (depth 3). Records,
 tracking depth and heat map must equal the reference bit for bit (they are copies and
-selections); every statistics bin of every compute unit exactly; the float sums bit for bit too,
-because kernel and reference add the same float32 values in the same (pixel) order.
+selections); every statistics bin of every compute unit exactly; the per-row float sums bit for
+bit too, because kernel and reference add the same float32 values in the same (pixel) order.
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import pyopencl as cl
 import pytest
 
 from host.mapping import codes as K
-from host.mapping.layout import band_rows, bands
+from host.mapping.layout import bands
 from host.mapping.pack import MapPack
 from host.mapping.types import MAP_RECORD
 from host.reference.mapping.fill import map_fill
@@ -67,7 +67,7 @@ def test_pack_matches_reference(runtime, pair, px, unroll, cu):
     heat0 = rng.integers(0, 1000, H * W).astype(np.int32)
     host = {"records_out": np.full(H * W * MAP_RECORD.itemsize, 0xAB, np.uint8),
             "depth_idepth": np.full(H * W, 7.0, np.float32), "depth_var": np.full(H * W, 7.0, np.float32),
-            "stats": np.full(cu * K.STATS, -1, np.int32), "fstats": np.full(cu * K.FSTATS, 7.0, np.float32),
+            "stats": np.full(cu * K.STATS, -1, np.int32), "fstats": np.full(H * K.FSTATS, 7.0, np.float32),
             "heat": heat0.copy()}
     bufs = {k: _buffer(runtime, v) for k, v in host.items()}
     program = runtime.program("mapping/pack.cl", mapping_defines(unroll, cu))
@@ -90,9 +90,11 @@ def test_pack_matches_reference(runtime, pair, px, unroll, cu):
         bad = np.flatnonzero(stats[c] != expected["stats"][c])
         assert bad.size == 0, (f"compute unit {c}: stats bins {bad.tolist()} = {stats[c][bad].tolist()},"
                                f" expected {expected['stats'][c][bad].tolist()}")
-    fstats = host["fstats"].reshape(cu, K.FSTATS)
-    assert fstats.tobytes() == expected["fstats"].tobytes(), (
-        f"fstats {fstats.tolist()} != {expected['fstats'].tolist()}")
+    fstats = host["fstats"].reshape(H, K.FSTATS)
+    bad = np.flatnonzero((fstats != expected["fstats"]).any(axis=1))
+    assert bad.size == 0, (f"fstats rows {bad[:5].tolist()}: {fstats[bad[:5]].tolist()} != "
+                           f"{expected['fstats'][bad[:5]].tolist()}")
+    assert fstats.tobytes() == expected["fstats"].tobytes()
 
 
 def test_band_stats_add_up_to_the_image(pair, px):
@@ -105,19 +107,18 @@ def test_band_stats_add_up_to_the_image(pair, px):
     assert whole[K.STAT_STEPS:].sum() == H * W
 
 
-def test_band_fstats_are_sequential_sums_over_the_band(pair, px):
+def test_row_fstats_are_sequential_sums_and_do_not_depend_on_bands(pair, px):
     u = update_for(pair)
-    band = bands(H, 2)
-    out = map_pack(px, u, band)
+    out = map_pack(px, u, bands(H, 2))
+    assert np.array_equal(out["fstats"], map_pack(px, u, bands(H, 3))["fstats"])
     valid = px["h"]["valid"] != 0
-    for c in range(2):
-        r0, r1 = band_rows(band, c, 3, H)
+    for y in (0, 10, 57, H - 1):
         s = np.float32(0)
-        for v in np.where(valid[r0:r1], px["h"]["sidepth"][r0:r1], np.float32(0)).reshape(-1):
+        for v in np.where(valid[y], px["h"]["sidepth"][y], np.float32(0)):
             s = np.float32(s + v)
-        assert out["fstats"][c, K.FSTAT_SIDEPTH_VALID] == s
-        exact = np.sum(px["h"]["sidepth"][r0:r1][valid[r0:r1]], dtype=np.float64)
-        assert abs(float(s) - exact) < 1e-4 * abs(exact), "float32 sum near the exact one"
+        assert out["fstats"][y, K.FSTAT_SIDEPTH_VALID] == s
+        exact = np.sum(px["h"]["sidepth"][y][valid[y]], dtype=np.float64)
+        assert abs(float(s) - exact) <= 1e-5 * max(abs(exact), 1.0), "float32 sum near the exact one"
 
 
 def test_crafted_pixels_are_narrowed_and_thresholded(pair, px):

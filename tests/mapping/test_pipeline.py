@@ -7,7 +7,7 @@ branch of the per-pixel state machine occurs). Both variants (``dataflow``: twel
 joined by emulated channels; ``fused``: the same stage functions in one kernel) are held to the
 reference BYTE FOR BYTE (on PoCL, whose float32 division and sqrt are correctly rounded):
 records, tracking depth (depth_idepth, depth_var), the integer statistics and the float sums
-(per band float32, summed in band order as float64). The settings
+(per row float32, summed in row order as float64). The settings
 are a small grid in which every value of MAP_UNROLL {1, 8, 16}, MAP_FAST_UNROLL {1, 8, 16},
 MAP_CU {1, 2, 3} and MAP_FIXED_POINT {0, 1} occurs, not the full product.
 
@@ -28,7 +28,7 @@ from host.depthmap import DepthMap, KeyframeState
 from host.errors import InputError
 from host.lie import SE3, Sim3
 from host.mapping import codes as K
-from host.mapping.layout import bands
+from host.mapping.layout import bands, sum_rows
 from host.mapping.lifecycle import MapLifecycle
 from host.mapping.pipeline import _FAST_GROUPS, _JOBS, MappingPipeline, MapUpdateResult
 from host.mapping.types import MAP_RECORD
@@ -103,14 +103,6 @@ def run_update(runtime, pipe: MappingPipeline, dev: Device, records: np.ndarray,
     return Run(pipe.read_records(rout), d, v, pipe.read_heat(), res)
 
 
-def band_order_sum(per_band: np.ndarray) -> np.ndarray:
-    """Per-band float32 sums (cu, n) -> float64 sums added in band order."""
-    total = np.zeros(per_band.shape[1], np.float64)
-    for row in per_band:
-        total = total + row.astype(np.float64)
-    return total
-
-
 def assert_records_equal(actual: np.ndarray, expected: np.ndarray, what: str) -> None:
     for f in MAP_RECORD.names:
         a, e = actual[f], expected[f]
@@ -133,7 +125,7 @@ def assert_stats_equal(res: MapUpdateResult, ref: dict, what: str) -> None:
     bad = np.flatnonzero(res.stats != want)
     assert bad.size == 0, (f"{what}: stats bins {bad.tolist()} = {res.stats[bad].tolist()}, "
                            f"expected {want[bad].tolist()}")
-    want_f = band_order_sum(ref["fstats"])
+    want_f = sum_rows(ref["fstats"])
     assert res.fstats.tobytes() == want_f.tobytes(), f"{what}: fstats {res.fstats} != {want_f}"
 
 
@@ -246,14 +238,13 @@ def test_dataflow_and_fused_are_identical(runtime, pair, state, pipes, devices, 
 
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_result_does_not_depend_on_compute_units(runtime, pair, state, pipes, devices, variant):
-    """Records, tracking depth and integer statistics are identical for 1, 2 and 3 bands; the
-    float sums differ only by float32 rounding of the per-band partial sums."""
+    """Records, tracking depth and every statistic (the float sums are per row) are identical
+    for 1, 2 and 3 bands."""
     u = update_for(pair)
     runs = {cu: run_update(runtime, pipes((8, 8, cu, 0), variant), devices[False], state, u)
             for cu in (1, 2, 3)}
     for cu in (2, 3):
-        assert_runs_equal(runs[cu], runs[1], f"{variant}: MAP_CU={cu} vs 1", fstats=False)
-        np.testing.assert_allclose(runs[cu].result.fstats, runs[1].result.fstats, rtol=1e-5)
+        assert_runs_equal(runs[cu], runs[1], f"{variant}: MAP_CU={cu} vs 1")
 
 
 # ------------------------------------------------------------------------ update switches ----
@@ -414,7 +405,7 @@ def reference_keyframe_change(pair, state, old_pyr, new_pyr, band, frame_to_old,
     scale = 1.0
     if normalize:
         n_valid = float(out["stats"][:, K.STAT_VALID].sum())
-        s = float(band_order_sum(out["fstats"])[K.FSTAT_SIDEPTH_VALID])
+        s = float(sum_rows(out["fstats"])[K.FSTAT_SIDEPTH_VALID])
         scale = n_valid / s
         out = _filter_pass(pair, map_scale(out["records"], scale), new_image, cache, band,
                            fill=False, regularize=False)

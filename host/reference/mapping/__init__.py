@@ -29,7 +29,8 @@ def update(records: np.ndarray, kf_image: np.ndarray, kf_cache: np.ndarray, ref_
 
     records: (H, W) MAP_RECORD; kf_image: (H, W) float32; kf_cache / ref_cache: (H, W) float32 or
     Q8.8 uint16; tracking_flags: (H/2, W/2) uint8 or None; u: map_update. Returns map_pack's
-    dictionary (records, depth_idepth, depth_var, stats, fstats per band, scanned) plus ``jobs``.
+    dictionary (records, depth_idepth, depth_var, stats per band, fstats per row, scanned) plus
+    ``jobs``.
     """
     unpacked = map_unpack(records, kf_image)
     checked = map_check(unpacked, u, tracking_flags if u["use_tracking_flags"] else None)

@@ -1,10 +1,11 @@
 """Reference of kernels/mapping/pack.cl: records, tracking depth (facts 8.9), statistics, heat.
 
-``stats`` and ``fstats`` are per compute unit, as the kernel writes them: pass the pipeline's
-``bands`` (host/mapping/layout.py) to get one row per band; the default is one band holding the
-whole image. The integer counts of the bands add up to the whole-image counts. The float sums
-are float32 sums in pixel order over each band's rows (``np.add.accumulate`` is sequential),
-with +0.0 for the pixels that do not contribute, exactly as the kernel adds them.
+``stats`` are per compute unit, as the kernel writes them: pass the pipeline's ``bands``
+(host/mapping/layout.py) to get one row per band; the default is one band holding the whole
+image. The integer counts of the bands add up to the whole-image counts. ``fstats`` are per image
+row and do not depend on the bands: float32 sums in pixel order over the row
+(``np.add.accumulate`` is sequential), with +0.0 for the pixels that do not contribute, exactly
+as the kernel adds them.
 """
 from __future__ import annotations
 
@@ -56,7 +57,7 @@ def map_pack(px: np.ndarray, u, bands: np.ndarray | None = None) -> dict[str, np
     """(H, W) map_px at the end of an update -> the pack stage's outputs.
 
     Returns ``records`` (H, W) MAP_RECORD, ``depth_idepth`` and ``depth_var`` (H, W) float32,
-    ``stats`` (bands, MAP_STATS) int64, ``fstats`` (bands, MAP_FSTATS) float32 and ``scanned``
+    ``stats`` (bands, MAP_STATS) int64, ``fstats`` (H, MAP_FSTATS) float32 and ``scanned``
     (H, W) int32 (1 where steps > 0: the heat-map increment).
     """
     h = px.shape[0]
@@ -67,11 +68,12 @@ def map_pack(px: np.ndarray, u, bands: np.ndarray | None = None) -> dict[str, np
     valid = px["h"]["valid"] != 0
     sidepth = px["h"]["sidepth"]
     stats = np.zeros((n_cu, K.STATS), np.int64)
-    fstats = np.zeros((n_cu, K.FSTATS), f32)
     for c in range(n_cu):
         r0, r1 = band_rows(bands, c, 3, h)
         stats[c] = pixel_stats(px[r0:r1])
-        fstats[c, K.FSTAT_SIDEPTH_VALID] = sequential_sum(np.where(valid[r0:r1], sidepth[r0:r1], f32(0)))
-        fstats[c, K.FSTAT_SIDEPTH_SET] = sequential_sum(np.where(depth_set[r0:r1], sidepth[r0:r1], f32(0)))
+    fstats = np.zeros((h, K.FSTATS), f32)
+    for y in range(h):
+        fstats[y, K.FSTAT_SIDEPTH_VALID] = sequential_sum(np.where(valid[y], sidepth[y], f32(0)))
+        fstats[y, K.FSTAT_SIDEPTH_SET] = sequential_sum(np.where(depth_set[y], sidepth[y], f32(0)))
     return {"records": hyp_to_records(px["h"]), "depth_idepth": idepth, "depth_var": var,
             "stats": stats, "fstats": fstats, "scanned": (px["steps"] > 0).astype(np.int32)}
