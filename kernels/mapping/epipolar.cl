@@ -36,9 +36,9 @@
  *             as map_cache_t: float, or Q8.8 ushort when MAP_FIXED_POINT)
  * Parameters: MAP_UNROLL, MAP_CU, MAP_FIXED_POINT
  *
- * Function API (the fused kernel): map_epipolar_block(c, row, bx, u, kf_cache, &e, jobs) fills
- * the map_epl block and jobs[l] for lane l (n == 0: no job for that lane, its other fields
- * unspecified);
+ * Function API (the fused kernel): map_epipolar_block(c, row, bx, u, kf_cache, &e, &jobs) fills
+ * the map_epl block and the block's jobs as lanes (map_job_lanes: n[l] == 0, no job for lane l,
+ * its other fields unspecified); map_job_of(&jobs, l) is lane l's map_job;
  * map_epipolar_end_job() is the end marker.
  */
 #include "mapping/channels.h"
@@ -72,6 +72,24 @@ static inline void map_epl_pass(const map_checked c, const vint code, map_epl *e
     e->code = code;
 }
 
+/* the jobs of a block, one lane each (structure of arrays, written by vector stores) */
+typedef struct {
+    float px[LSD_VEC], py[LSD_VEC], sx[LSD_VEC], sy[LSD_VEC], k[5][LSD_VEC];
+    int n[LSD_VEC];
+} map_job_lanes;
+
+static inline map_job map_job_of(const map_job_lanes *j, const int l)
+{
+    map_job job;
+    job.px = j->px[l];
+    job.py = j->py[l];
+    job.sx = j->sx[l];
+    job.sy = j->sy[l];
+    for (int m = 0; m < 5; ++m) job.k[m] = j->k[m][l];
+    job.n = j->n[l];
+    return job;
+}
+
 static inline map_job map_epipolar_end_job(void)
 {
     map_job j;
@@ -87,7 +105,7 @@ static inline map_job map_epipolar_end_job(void)
 static inline void map_epipolar_block(const map_checked c, const int row, const int bx,
                                       const map_update u,
                                       __global const map_cache_t *restrict kf_cache, map_epl *e,
-                                      map_job jobs[LSD_VEC])
+                                      map_job_lanes *jobs)
 {
     const int x0 = bx * MAP_UNROLL;
     const vfloat xf = VCONVERT(float, map_lane_x(x0));
@@ -98,7 +116,7 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
         const vfloat zero = (vfloat)0.0f;
         map_epl_pass(c, code, e);
         e->epx = e->epy = e->lambda = e->epl_length = e->sx = e->sy = e->grad_along = zero;
-        VLANE_LOOP(l) jobs[l].n = 0;
+        VSTORE((vint)0, jobs->n);
         return;
     }
 
@@ -273,31 +291,17 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     e->sy = VSEL(zero, incy, scan);
     e->grad_along = VSEL(zero, grad, scan);
 
-    float jpx[LSD_VEC], jpy[LSD_VEC], jsx[LSD_VEC], jsy[LSD_VEC], k[5][LSD_VEC];
-    int jn[LSD_VEC];
-    VSTORE(km2, k[0]);
-    VSTORE(km1, k[1]);
-    VSTORE(k0, k[2]);
-    VSTORE(kp1, k[3]);
-    VSTORE(kp2, k[4]);
-    VSTORE(pfx, jpx);
-    VSTORE(pfy, jpy);
-    VSTORE(incx, jsx);
-    VSTORE(incy, jsy);
-    VSTORE(VSEL((vint)0, n, scan), jn);
-    if (!VANY(scan)) { /* no lane scans: only the lengths matter */
-        VLANE_LOOP(l) jobs[l].n = 0;
-        return;
-    }
-    VLANE_LOOP(l) {
-        const int on = jn[l] > 0;
-        jobs[l].px = on ? jpx[l] : 0.0f;
-        jobs[l].py = on ? jpy[l] : 0.0f;
-        jobs[l].sx = on ? jsx[l] : 0.0f;
-        jobs[l].sy = on ? jsy[l] : 0.0f;
-        for (int m = 0; m < 5; ++m) jobs[l].k[m] = on ? k[m][l] : 0.0f;
-        jobs[l].n = jn[l];
-    }
+    VSTORE(VSEL((vint)0, n, scan), jobs->n);
+    if (!VANY(scan)) return; /* no lane scans: only the lengths matter */
+    VSTORE(km2, jobs->k[0]);
+    VSTORE(km1, jobs->k[1]);
+    VSTORE(k0, jobs->k[2]);
+    VSTORE(kp1, jobs->k[3]);
+    VSTORE(kp2, jobs->k[4]);
+    VSTORE(pfx, jobs->px);
+    VSTORE(pfy, jobs->py);
+    VSTORE(incx, jobs->sx);
+    VSTORE(incy, jobs->sy);
 }
 
 #ifndef LSD_FUNCTIONS_ONLY
@@ -318,11 +322,14 @@ STAGE_KERNEL void map_epipolar(const map_update u, __global const int *restrict 
         for (int bx = 0; bx < nbx; ++bx) {
             map_checked c;
             map_epl e;
-            map_job jobs[LSD_VEC];
+            map_job_lanes jobs;
             CH_READ(ch_check_to_epipolar, c);
-            map_epipolar_block(c, r, bx, u, kf_cache, &e, jobs);
+            map_epipolar_block(c, r, bx, u, kf_cache, &e, &jobs);
             VLANE_LOOP(l) {
-                if (jobs[l].n > 0) CH_WRITE(ch_epipolar_to_generate, jobs[l]);
+                if (jobs.n[l] > 0) {
+                    const map_job job = map_job_of(&jobs, l);
+                    CH_WRITE(ch_epipolar_to_generate, job);
+                }
             }
             CH_WRITE(ch_epipolar_to_depth, e);
         }

@@ -92,16 +92,16 @@ STAGE_KERNEL void map_fused(const map_update u, __global const int *restrict ban
             for (int bx = 0; bx < nbx; ++bx) {
                 map_checked c;
                 map_epl ep;
-                map_job jobs[LSD_VEC];
+                map_job_lanes jobs;
                 map_match m[LSD_VEC];
                 map_obs o;
                 map_px p;
                 map_check_emit(&check_st, e, bx, u, tracking_flags, &c);
-                map_epipolar_block(c, e, bx, u, kf_cache, &ep, jobs);
+                map_epipolar_block(c, e, bx, u, kf_cache, &ep, &jobs);
                 int codes[LSD_VEC];
                 VSTORE(ep.code, codes);
                 VLANE_LOOP(l) {
-                    if (codes[l] == MAP_CODE_SCAN) map_fused_scan(jobs[l], ref_cache, u.width, s, &m[l]);
+                    if (codes[l] == MAP_CODE_SCAN) map_fused_scan(map_job_of(&jobs, l), ref_cache, u.width, s, &m[l]);
                     else m[l] = none;
                 }
                 map_depth_block(ep, m, bx * MAP_UNROLL, e, u, &o);

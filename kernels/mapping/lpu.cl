@@ -111,9 +111,13 @@ static inline void map_lpu_scan(const map_job job, const float *s, map_match *m)
             VCONVERTN(ulong, MAP_FU, LSD_CAT(as_uint, MAP_FU)(idx));
         const fvulong k = VSEL((fvulong)ULONG_MAX, key,
                                VCONVERTN(long, MAP_FU, (idx < n) & (e < INFINITY)));
-        const fvulong hi_k = VSEL(k1, k, k > k1); /* max(k1, k) */
-        k2 = VSEL(k2, hi_k, hi_k < k2);
-        k1 = VSEL(k1, k, k < k1);
+        if (i0 == 0) { /* the first group: k1 is all ULONG_MAX, k2 stays so */
+            k1 = k;
+        } else {
+            const fvulong hi_k = VSEL(k1, k, k > k1); /* max(k1, k) */
+            k2 = VSEL(k2, hi_k, hi_k < k2);
+            k1 = VSEL(k1, k, k < k1);
+        }
 #endif
     }
 #if MAP_FU >= 8

@@ -30,10 +30,12 @@
  *   map_reg_push(&st, row, bx, px)                 every input block, in stream order
  *   map_window_due(r, r1, height, e0, e1, &f, &l)     after input row r is complete: emit rows f..l
  *   map_reg_emit(&st, row, bx, u, &out)            every block of each row due, bx in order
- * Row buffers as in fill.cl: window fields (valid, validity, idepth, var) in a ring of 5 rows
- * with 2 padding cells each side, the other fields in a ring of 3 rows. Each pushed pixel also
- * stores 1 / (var + d2 REG_DIST_VAR) for the window's six squared distances d2, the same values
- * the loop would compute, with 6 divisions per pixel instead of 25.
+ * Row buffers as in fill.cl: window fields in a ring of 5 rows with 2 padding cells each side,
+ * the other fields (the centre's own, valid and validity included) in a ring of 3 rows. The window
+ * holds idepth, var, validity as a float where the pixel is valid and NaN where it is not (one
+ * load gives both the mask and the value the sum adds), and 1 / (var + d2 REG_DIST_VAR) for the
+ * window's six squared distances d2, the same values the loop would compute, with 6 divisions
+ * per pixel instead of 25.
  *
  * Reference : host/reference/mapping/regularize.py. Launcher: host/mapping/regularize.py.
  */
@@ -47,8 +49,7 @@
 
 typedef struct {
     /* window fields, ring of 5 rows: [slot * MAP_REG_STRIDE + MAP_REG_PAD + x] */
-    int valid[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
-    int validity[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
+    float wvalidity[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE]; /* (float)validity, NaN: not valid */
     float idepth[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
     float var[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
     /* 1 / (var + d2 REG_DIST_VAR) for the window's six squared distances d2 = 0, 1, 2, 4, 5, 8,
@@ -60,6 +61,8 @@ typedef struct {
     float ivar5[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
     float ivar8[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
     /* the other fields of the rows awaiting emission, ring of 3 rows: [slot * MAX_WIDTH + x] */
+    int valid[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
+    int validity[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
     int blacklisted[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
     int opcode[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
     int steps[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
@@ -78,8 +81,7 @@ static inline void map_reg_init(__local map_reg_state *st, const map_update u)
         for (int p = 0; p < MAP_REG_PAD; ++p) {
             const int left = s * MAP_REG_STRIDE + p;
             const int right = s * MAP_REG_STRIDE + MAP_REG_PAD + width + p;
-            st->valid[left] = st->valid[right] = 0;
-            st->validity[left] = st->validity[right] = 0;
+            st->wvalidity[left] = st->wvalidity[right] = NAN;
             st->idepth[left] = st->idepth[right] = 0.0f;
             st->var[left] = st->var[right] = 1.0f;
             st->ivar0[left] = st->ivar0[right] = 1.0f / (1.0f + 0.0f * LSD_REG_DIST_VAR);
@@ -99,8 +101,9 @@ static inline void map_reg_push(__local map_reg_state *st, const int row, const 
     const int x0 = bx * MAP_UNROLL;
     const int wi = (row % MAP_REG_WINDOW_ROWS) * MAP_REG_STRIDE + MAP_REG_PAD + x0;
     const int ci = (row % MAP_REG_PENDING_ROWS) * MAP_MAX_WIDTH + x0;
-    VSTORE(p.h.valid, st->valid + wi);
-    VSTORE(p.h.validity, st->validity + wi);
+    VSTORE(VSEL((vfloat)NAN, VCONVERT(float, p.h.validity), p.h.valid != 0), st->wvalidity + wi);
+    VSTORE(p.h.valid, st->valid + ci);
+    VSTORE(p.h.validity, st->validity + ci);
     VSTORE(p.h.idepth, st->idepth + wi);
     VSTORE(p.h.var, st->var + wi);
     VSTORE(1.0f / (p.h.var + 0.0f * LSD_REG_DIST_VAR), st->ivar0 + wi);
@@ -128,8 +131,8 @@ static inline void map_reg_emit(__local const map_reg_state *st, const int row, 
     const int x0 = bx * MAP_UNROLL;
     const int wi = (row % MAP_REG_WINDOW_ROWS) * MAP_REG_STRIDE + MAP_REG_PAD + x0;
     const int ci = (row % MAP_REG_PENDING_ROWS) * MAP_MAX_WIDTH + x0;
-    out->h.valid = VLOAD(st->valid + wi);
-    out->h.validity = VLOAD(st->validity + wi);
+    out->h.valid = VLOAD(st->valid + ci);
+    out->h.validity = VLOAD(st->validity + ci);
     out->h.idepth = VLOAD(st->idepth + wi);
     out->h.var = VLOAD(st->var + wi);
     out->h.blacklisted = VLOAD(st->blacklisted + ci);
@@ -158,7 +161,8 @@ static inline void map_reg_emit(__local const map_reg_state *st, const int row, 
     for (int dx = -2; dx <= 2; ++dx) {
         for (int dy = -2; dy <= 2; ++dy) {
             const int i = rows[dy + 2] + dx;
-            const vint m = VLOAD(st->valid + i) != 0;
+            const vfloat s_validity = VLOAD(st->wvalidity + i);
+            const vint m = s_validity == s_validity; /* valid: not NaN */
             const vfloat s_idepth = VLOAD(st->idepth + i);
             const vfloat s_var = VLOAD(st->var + i);
             const vfloat diff = s_idepth - c_idepth;
@@ -166,7 +170,7 @@ static inline void map_reg_emit(__local const map_reg_state *st, const int row, 
             const vint inlier = m & (outlier == 0);
             n_occ += VMASK01(m & outlier & (s_idepth > c_idepth));
             n_not += VMASK01(inlier);
-            val_sum = VSEL(val_sum, val_sum + VCONVERT(float, VLOAD(st->validity + i)), inlier);
+            val_sum = VSEL(val_sum, val_sum + s_validity, inlier);
             /* 1 / (s.var + d2 REG_DIST_VAR), precomputed at push. An if-chain, not a pointer
              * select: PoCL 3.0 miscompiles selects between __local pointers (measured). */
             const int d2 = dx * dx + dy * dy;
