@@ -37,7 +37,7 @@
  *             ch_check_to_epipolar (map_checked)  out, rows [a', b') row-major
  * Arguments : u (map_update: width, height, observe, ref_id, reactivated, use_tracking_flags),
  *             bands (2 ints per compute unit), tracking_flags ((w >> 1) x (h >> 1) uchar, read
- *             only when u.use_tracking_flags and only for pixels that are not PASS)
+ *             only when u.use_tracking_flags, for the blocks that have a pixel that is not PASS)
  * Parameters: MAP_UNROLL, MAP_CU, MAP_MAX_WIDTH (row-buffer length)
  */
 #include "mapping/channels.h"
@@ -130,20 +130,27 @@ static inline void map_check_emit(__local map_check_state *s, const int row, con
     /* dispatch, lowest priority first, each rule overriding the ones below it */
     const vint pass = ((vint)u.observe == 0) | (x < 3) | (x >= (vint)(w - 3)) | (yv < 3) |
                       (yv >= (vint)(h - 3));
-    int tf[LSD_VEC];
-    int pass_l[LSD_VEC];
-    VSTORE(VMASK01(pass), pass_l);
-    VLANE_LOOP(l) {
-        tf[l] = 1;
-        if (u.use_tracking_flags && !pass_l[l])
-            tf[l] = (int)tracking_flags[((x0 + l) >> 1) + (w >> 1) * (row >> 1)];
+    /* refPixelWasGood of each lane: (x >> 1, y >> 1) of the half-resolution grid. Read only
+     * with use_tracking_flags and for a block with a lane that is not PASS, which puts the row
+     * inside 3 .. h - 4 and every lane's entry inside the grid. */
+    vint tfv = (vint)1;
+    if (u.use_tracking_flags && VANY(pass == 0)) {
+        __global const uchar *fr = tracking_flags + (x0 >> 1) + (w >> 1) * (row >> 1);
+#if LSD_VEC == 16
+        const uchar8 f8 = VLOADN(8, fr); /* lanes 2k, 2k + 1 share entry k */
+        tfv = VCONVERT(int, VSHUFFLE2_16(f8, f8, 0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7));
+#else
+        int tf[LSD_VEC];
+        VLANE_LOOP(l) tf[l] = (int)fr[((x0 + l) >> 1) - (x0 >> 1)];
+        tfv = VLOAD(tf);
+#endif
     }
     const vint valid = hy.valid != 0;
     const vint low_grad = out->maxgrad < LSD_MIN_USE_GRAD;
     const vint due = (VCONVERT(int, hy.next_stereo) - (vint)(int)u.ref_id) >= 1;
     vint act = VSEL((vint)MAP_ACT_CREATE, (vint)MAP_ACT_UPDATE, valid);
     act = VSEL(act, (vint)MAP_ACT_SKIP_TRACKING,
-                 ((vint)u.use_tracking_flags != 0) & (VLOAD(tf) == 0));
+                 ((vint)u.use_tracking_flags != 0) & (tfv == 0));
     act = VSEL(act, (vint)MAP_ACT_SKIP_GOOD, valid & ((vint)u.reactivated == 0) & due);
     act = VSEL(act, (vint)MAP_ACT_SKIP_BLACKLIST, hy.blacklisted < LSD_MIN_BLACKLIST);
     act = VSEL(act, (vint)MAP_ACT_SKIP_GRAD, low_grad);

@@ -125,7 +125,8 @@ STAGE_KERNEL void map_fused(const map_update u, __global const int *restrict ban
                         map_px z;
                         map_reg_emit(&reg_st, g, bx, u, &z);
                         map_pack_block(z, (size_t)g * u.width + (size_t)(bx * MAP_UNROLL),
-                                       records_out, depth_idepth, depth_var, heat, &acc);
+                                       bx * MAP_UNROLL, records_out, depth_idepth, depth_var,
+                                       heat, &acc);
                     }
                     map_pack_row(&acc, g, fstats);
                 }

@@ -8,13 +8,15 @@
  *   heat[i]         += 1 where steps > 0 (the pixel was scanned in this update)
  * per output row y (written once the row is complete):
  *   fstats[y * MAP_FSTATS + k]  floats: [0] sidepth over the row's valid pixels and [1] the written
- *                   tracking idepth over its DEPTH_SET pixels, each one float32 sum in pixel order
- *                   (a skipped pixel adds +0.0f)
+ *                   tracking idepth over its DEPTH_SET pixels (a skipped pixel adds +0.0f), each
+ *                   summed in float32 by a banked accumulator: bank k (0..15) adds the pixels
+ *                   x = k, k + 16, ... in order, then the 16 banks are added in order from +0.0f
+ *                   (the same for every MAP_UNROLL; a bank's adds do not wait on the others')
  * and per compute unit c (written once, at the end):
  *   stats[c * MAP_STATS + k]    ints: [0, 20) pixels per outcome (opcode & 31; 20..31 are not
  *                   counted), FILLED / REG_REMOVED / OCCLUDED flag counts, VALID, DEPTH_SET,
  *                   MAP_STAT_STEPS + clamp(steps, 0, MAP_MAX_STEPS) the histogram of scan steps
- * Integer counts are exact; the float sums are sequential per row, so a reference that adds the
+ * Integer counts are exact; the float sums have a fixed order per row, so a reference that adds the
  * same values in the same order agrees bit for bit, and no output depends on the bands.
  *
  * Channels  : ch_regularize_to_pack (map_px) in: rows [o0, o1), blocks of MAP_UNROLL pixels,
@@ -24,9 +26,9 @@
  * Arguments : u (map_update: width, height), bands, records_out, depth_idepth, depth_var,
  *             stats, fstats, heat
  * Parameters: MAP_UNROLL, MAP_CU
- * Functions : map_pack_clear(&acc) once; map_pack_block(px, i0, records_out, depth_idepth,
- *             depth_var, heat, &acc) per block, i0 = y * width + x of its first lane, blocks in
- *             row-major order; map_pack_row(&acc, y, fstats) after the last block
+ * Functions : map_pack_clear(&acc) once; map_pack_block(px, i0, x0, records_out, depth_idepth,
+ *             depth_var, heat, &acc) per block, i0 = y * width + x0, x0 its first lane's x,
+ *             blocks in row-major order; map_pack_row(&acc, y, fstats) after the last block
  *             of row y; map_pack_finish(&acc, stats) at the end (the fused kernel calls these; acc
  *             is private).
  * Reference : host/reference/mapping/pack.py. Launcher: host/mapping/pack.py.
@@ -34,24 +36,26 @@
 #include "mapping/channels.h"
 #include "mapping/common.h"
 
+/* banks of the per-row float sums (a multiple of every MAP_UNROLL) */
+#define MAP_PACK_BANKS 16
+
 /* the tracking depth's validity threshold on the smoothed inverse depth (facts 8.9) */
 #define MAP_PACK_MIN_SIDEPTH (-0.05f)
 
 typedef struct {
     vint count[MAP_STATS]; /* per-lane partial counts, combined at the end */
-    float sidepth_valid;   /* this row's sequential float sums (MAP_FSTAT_*) */
-    float sidepth_set;
+    float bank_valid[MAP_PACK_BANKS]; /* this row's banked float sums (MAP_FSTAT_*) */
+    float bank_set[MAP_PACK_BANKS];
 } map_pack_acc;
 
 static inline void map_pack_clear(map_pack_acc *acc)
 {
     for (int k = 0; k < MAP_STATS; ++k) acc->count[k] = (vint)0;
-    acc->sidepth_valid = 0.0f;
-    acc->sidepth_set = 0.0f;
+    for (int k = 0; k < MAP_PACK_BANKS; ++k) acc->bank_valid[k] = acc->bank_set[k] = 0.0f;
 }
 
-/* Pack block p at pixel index i0 (the first lane's y * width + x): memory outputs and sums. */
-static inline void map_pack_block(const map_px p, const size_t i0,
+/* Pack block p at pixel index i0 (the first lane's y * width + x0): memory outputs and sums. */
+static inline void map_pack_block(const map_px p, const size_t i0, const int x0,
                                   __global map_record *restrict records_out,
                                   __global float *restrict depth_idepth,
                                   __global float *restrict depth_var,
@@ -137,27 +141,32 @@ static inline void map_pack_block(const map_px p, const size_t i0,
     acc->count[MAP_STAT_OCCLUDED] += VMASK01((p.h.opcode & MAP_OP_OCCLUDED) != 0);
     acc->count[MAP_STAT_VALID] += VMASK01(valid);
     acc->count[MAP_STAT_DEPTH_SET] += VMASK01(depth_set);
-    const vint steps = VCLAMP(p.steps, 0, MAP_MAX_STEPS);
-    UNROLL_LOOP(MAP_MAX_STEPS + 1)
-    for (int k = 0; k <= MAP_MAX_STEPS; ++k) acc->count[MAP_STAT_STEPS + k] += VMASK01(steps == k);
-
-    /* float sums, sequential in pixel order */
-    float sv[LSD_VEC], ss[LSD_VEC];
-    VSTORE(VSEL((vfloat)0.0f, p.h.sidepth, valid), sv);
-    VSTORE(VSEL((vfloat)0.0f, p.h.sidepth, depth_set), ss);
-    for (int l = 0; l < LSD_VEC; ++l) {
-        acc->sidepth_valid += sv[l];
-        acc->sidepth_set += ss[l];
+    if (VANY(scanned)) { /* most blocks scan nothing: every lane in bin 0 */
+        const vint steps = VCLAMP(p.steps, 0, MAP_MAX_STEPS);
+        UNROLL_LOOP(MAP_MAX_STEPS + 1)
+        for (int k = 0; k <= MAP_MAX_STEPS; ++k) acc->count[MAP_STAT_STEPS + k] += VMASK01(steps == k);
+    } else {
+        acc->count[MAP_STAT_STEPS] += (vint)1;
     }
+
+    /* float sums: lane l of the block goes to bank (x0 + l) % 16 */
+    const int b = x0 % MAP_PACK_BANKS; /* x0 is a multiple of MAP_UNROLL, which divides 16 */
+    VSTORE(VLOAD(acc->bank_valid + b) + VSEL((vfloat)0.0f, p.h.sidepth, valid), acc->bank_valid + b);
+    VSTORE(VLOAD(acc->bank_set + b) + VSEL((vfloat)0.0f, p.h.sidepth, depth_set), acc->bank_set + b);
 }
 
-/* Row y is complete: write its sums, start the next row's. */
+/* Row y is complete: write its sums (the banks added in order), start the next row's. */
 static inline void map_pack_row(map_pack_acc *acc, const int y, __global float *restrict fstats)
 {
-    fstats[(size_t)y * MAP_FSTATS + MAP_FSTAT_SIDEPTH_VALID] = acc->sidepth_valid;
-    fstats[(size_t)y * MAP_FSTATS + MAP_FSTAT_SIDEPTH_SET] = acc->sidepth_set;
-    acc->sidepth_valid = 0.0f;
-    acc->sidepth_set = 0.0f;
+    float sum_valid = 0.0f;
+    float sum_set = 0.0f;
+    for (int k = 0; k < MAP_PACK_BANKS; ++k) {
+        sum_valid += acc->bank_valid[k];
+        sum_set += acc->bank_set[k];
+        acc->bank_valid[k] = acc->bank_set[k] = 0.0f;
+    }
+    fstats[(size_t)y * MAP_FSTATS + MAP_FSTAT_SIDEPTH_VALID] = sum_valid;
+    fstats[(size_t)y * MAP_FSTATS + MAP_FSTAT_SIDEPTH_SET] = sum_set;
 }
 
 /* Write this compute unit's statistics (lanes combined in order; integer sums are exact). */
@@ -191,8 +200,8 @@ STAGE_KERNEL void map_pack(const map_update u, __global const int *restrict band
         for (int bx = 0; bx < nbx; ++bx) {
             map_px p;
             CH_READ(ch_regularize_to_pack, p);
-            map_pack_block(p, (size_t)r * u.width + (size_t)(bx * MAP_UNROLL), records_out,
-                           depth_idepth, depth_var, heat, &acc);
+            map_pack_block(p, (size_t)r * u.width + (size_t)(bx * MAP_UNROLL), bx * MAP_UNROLL,
+                           records_out, depth_idepth, depth_var, heat, &acc);
         }
         map_pack_row(&acc, r, fstats);
     }

@@ -107,15 +107,20 @@ def test_band_stats_add_up_to_the_image(pair, px):
     assert whole[K.STAT_STEPS:].sum() == H * W
 
 
-def test_row_fstats_are_sequential_sums_and_do_not_depend_on_bands(pair, px):
+def test_row_fstats_are_banked_sums_and_do_not_depend_on_bands(pair, px):
+    """Each row: 16 banks (bank k adds x = k, k + 16, ... in order), then the banks in order."""
     u = update_for(pair)
     out = map_pack(px, u, bands(H, 2))
     assert np.array_equal(out["fstats"], map_pack(px, u, bands(H, 3))["fstats"])
     valid = px["h"]["valid"] != 0
     for y in (0, 10, 57, H - 1):
+        v = np.where(valid[y], px["h"]["sidepth"][y], np.float32(0))
+        banks = [np.float32(0)] * 16
+        for x, value in enumerate(v):
+            banks[x % 16] = np.float32(banks[x % 16] + value)
         s = np.float32(0)
-        for v in np.where(valid[y], px["h"]["sidepth"][y], np.float32(0)):
-            s = np.float32(s + v)
+        for b in banks:
+            s = np.float32(s + b)
         assert out["fstats"][y, K.FSTAT_SIDEPTH_VALID] == s
         exact = np.sum(px["h"]["sidepth"][y][valid[y]], dtype=np.float64)
         assert abs(float(s) - exact) <= 1e-5 * max(abs(exact), 1.0), "float32 sum near the exact one"

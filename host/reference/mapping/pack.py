@@ -3,9 +3,9 @@
 ``stats`` are per compute unit, as the kernel writes them: pass the pipeline's ``bands``
 (host/mapping/layout.py) to get one row per band; the default is one band holding the whole
 image. The integer counts of the bands add up to the whole-image counts. ``fstats`` are per image
-row and do not depend on the bands: float32 sums in pixel order over the row
-(``np.add.accumulate`` is sequential), with +0.0 for the pixels that do not contribute, exactly
-as the kernel adds them.
+row and do not depend on the bands: float32 sums with +0.0 for the pixels that do not
+contribute, added as the kernel's banked accumulator adds them: bank k sums the pixels x = k,
+k + 16, ... in order (``np.add.accumulate`` is sequential), then the 16 banks are added in order.
 """
 from __future__ import annotations
 
@@ -53,6 +53,16 @@ def sequential_sum(values: np.ndarray) -> np.float32:
     return np.add.accumulate(v, dtype=f32)[-1]
 
 
+BANKS = 16  # MAP_PACK_BANKS
+
+
+def banked_sum(row: np.ndarray) -> np.float32:
+    """float32 sum of one row as the kernel forms it: 16 sequential bank sums, then the banks."""
+    row = np.asarray(row, f32)
+    banks = np.array([sequential_sum(row[k::BANKS]) for k in range(BANKS)], f32)
+    return sequential_sum(banks)
+
+
 def map_pack(px: np.ndarray, u, bands: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """(H, W) map_px at the end of an update -> the pack stage's outputs.
 
@@ -73,7 +83,7 @@ def map_pack(px: np.ndarray, u, bands: np.ndarray | None = None) -> dict[str, np
         stats[c] = pixel_stats(px[r0:r1])
     fstats = np.zeros((h, K.FSTATS), f32)
     for y in range(h):
-        fstats[y, K.FSTAT_SIDEPTH_VALID] = sequential_sum(np.where(valid[y], sidepth[y], f32(0)))
-        fstats[y, K.FSTAT_SIDEPTH_SET] = sequential_sum(np.where(depth_set[y], sidepth[y], f32(0)))
+        fstats[y, K.FSTAT_SIDEPTH_VALID] = banked_sum(np.where(valid[y], sidepth[y], f32(0)))
+        fstats[y, K.FSTAT_SIDEPTH_SET] = banked_sum(np.where(depth_set[y], sidepth[y], f32(0)))
     return {"records": hyp_to_records(px["h"]), "depth_idepth": idepth, "depth_var": var,
             "stats": stats, "fstats": fstats, "scanned": (px["steps"] > 0).astype(np.int32)}
