@@ -88,8 +88,10 @@ static inline void map_fill_push(__local map_fill_state *st, const int row, cons
     VSTORE(p.h.validity, st->validity + wi);
     VSTORE(p.h.idepth, st->idepth + wi);
     VSTORE(p.h.var, st->var + wi);
-    VSTORE(p.h.idepth / p.h.var, st->wd + wi);
-    VSTORE(1.0f / p.h.var, st->wi_ + wi);
+    if (VANY(p.h.valid != 0)) { /* the window only ever uses the weights of valid pixels */
+        VSTORE(p.h.idepth / p.h.var, st->wd + wi);
+        VSTORE(1.0f / p.h.var, st->wi_ + wi);
+    }
     VSTORE(p.h.blacklisted, st->blacklisted + ci);
     VSTORE(p.h.opcode, st->opcode + ci);
     VSTORE(p.steps, st->steps + ci);

@@ -106,12 +106,14 @@ static inline void map_reg_push(__local map_reg_state *st, const int row, const 
     VSTORE(p.h.validity, st->validity + ci);
     VSTORE(p.h.idepth, st->idepth + wi);
     VSTORE(p.h.var, st->var + wi);
-    VSTORE(1.0f / (p.h.var + 0.0f * LSD_REG_DIST_VAR), st->ivar0 + wi);
-    VSTORE(1.0f / (p.h.var + 1.0f * LSD_REG_DIST_VAR), st->ivar1 + wi);
-    VSTORE(1.0f / (p.h.var + 2.0f * LSD_REG_DIST_VAR), st->ivar2 + wi);
-    VSTORE(1.0f / (p.h.var + 4.0f * LSD_REG_DIST_VAR), st->ivar4 + wi);
-    VSTORE(1.0f / (p.h.var + 5.0f * LSD_REG_DIST_VAR), st->ivar5 + wi);
-    VSTORE(1.0f / (p.h.var + 8.0f * LSD_REG_DIST_VAR), st->ivar8 + wi);
+    if (VANY(p.h.valid != 0)) { /* the window only ever uses the weights of valid pixels */
+        VSTORE(1.0f / (p.h.var + 0.0f * LSD_REG_DIST_VAR), st->ivar0 + wi);
+        VSTORE(1.0f / (p.h.var + 1.0f * LSD_REG_DIST_VAR), st->ivar1 + wi);
+        VSTORE(1.0f / (p.h.var + 2.0f * LSD_REG_DIST_VAR), st->ivar2 + wi);
+        VSTORE(1.0f / (p.h.var + 4.0f * LSD_REG_DIST_VAR), st->ivar4 + wi);
+        VSTORE(1.0f / (p.h.var + 5.0f * LSD_REG_DIST_VAR), st->ivar5 + wi);
+        VSTORE(1.0f / (p.h.var + 8.0f * LSD_REG_DIST_VAR), st->ivar8 + wi);
+    }
     VSTORE(p.h.blacklisted, st->blacklisted + ci);
     VSTORE(p.h.opcode, st->opcode + ci);
     VSTORE(p.steps, st->steps + ci);
