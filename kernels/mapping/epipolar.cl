@@ -90,6 +90,17 @@ static inline map_job map_job_of(const map_job_lanes *j, const int l)
     return job;
 }
 
+/* The outputs of a block with no lane left to scan (step 11 for non-scanning lanes: the codes,
+ * zeros in every field computed here, no jobs). */
+static inline void map_epl_no_scan(const map_checked c, const vint code, map_epl *e,
+                                   map_job_lanes *jobs)
+{
+    const vfloat zero = (vfloat)0.0f;
+    map_epl_pass(c, code, e);
+    e->epx = e->epy = e->lambda = e->epl_length = e->sx = e->sy = e->grad_along = zero;
+    VSTORE((vint)0, jobs->n);
+}
+
 static inline map_job map_epipolar_end_job(void)
 {
     map_job j;
@@ -112,11 +123,8 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     const vfloat yf = (vfloat)(float)row;
     vint pending = (c.action == MAP_ACT_CREATE) | (c.action == MAP_ACT_UPDATE);
     vint code = VSEL((vint)MAP_CODE_NONE, (vint)MAP_CODE_SCAN, pending);
-    if (!VANY(pending)) { /* no lane attempts stereo: the outputs of step 11, all zero */
-        const vfloat zero = (vfloat)0.0f;
-        map_epl_pass(c, code, e);
-        e->epx = e->epy = e->lambda = e->epl_length = e->sx = e->sy = e->grad_along = zero;
-        VSTORE((vint)0, jobs->n);
+    if (!VANY(pending)) { /* no lane attempts stereo */
+        map_epl_no_scan(c, code, e, jobs);
         return;
     }
 
@@ -131,6 +139,10 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     map_epl_fail(&code, &pending, g < LSD_MIN_EPL_GRAD_SQUARED, MAP_CODE_EPL);
     map_epl_fail(&code, &pending, g / (c.gx * c.gx + c.gy * c.gy) < LSD_MIN_EPL_ANGLE_SQUARED,
                  MAP_CODE_EPL);
+    if (!VANY(pending)) { /* every lane failed the line check (a common case): skip the rest */
+        map_epl_no_scan(c, code, e, jobs);
+        return;
+    }
     const vfloat fac = LSD_GRADIENT_SAMPLE_DIST / sqrt(lsq);
     epx = epx * fac;
     epy = epy * fac;
@@ -170,6 +182,10 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     map_epl_fail(&code, &pending, !((lambda > 0.7f) & (lambda < 1.4f)), MAP_CODE_OOB);
 
     /* 5. (the keyframe samples: after step 9, for the lanes still pending) */
+    if (!VANY(pending)) {
+        map_epl_no_scan(c, code, e, jobs);
+        return;
+    }
 
     /* 6. near and far end of the search segment in the reference frame */
     vfloat pc0 = pinf0 + u.kt0 * mx;
@@ -233,6 +249,11 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     map_epl_fail(&code, &pending,
                  close_out & (map_epl_outside(pcx, pcy, lo, hx, hy) | (new_len < 8.0f)),
                  MAP_CODE_OOB);
+
+    if (!VANY(pending)) {
+        map_epl_no_scan(c, code, e, jobs);
+        return;
+    }
 
     /* 9. scan length: step i >= 1 runs while every earlier one ran and i has not passed pClose.
      * pFar + (float)i * inc is monotone in i (float products and sums round monotonically), so a
