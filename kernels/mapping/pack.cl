@@ -134,11 +134,20 @@ static inline void map_pack_block(const map_px p, const size_t i0, const int x0,
 
     /* counts: one compare per bin, all lanes at once */
     const vint outcome = p.h.opcode & MAP_OP_OUTCOME_MASK;
-    UNROLL_LOOP(MAP_OP_OUTCOMES)
-    for (int k = 0; k < MAP_OP_OUTCOMES; ++k) acc->count[MAP_STAT_OUTCOME + k] += VMASK01(outcome == k);
-    acc->count[MAP_STAT_FILLED] += VMASK01((p.h.opcode & MAP_OP_FILLED) != 0);
-    acc->count[MAP_STAT_REG_REMOVED] += VMASK01((p.h.opcode & MAP_OP_REG_REMOVED) != 0);
-    acc->count[MAP_STAT_OCCLUDED] += VMASK01((p.h.opcode & MAP_OP_OCCLUDED) != 0);
+    int first[LSD_VEC];
+    VSTORE(outcome, first);
+    if (!VANY(outcome != first[0]) && first[0] < MAP_OP_OUTCOMES) {
+        acc->count[MAP_STAT_OUTCOME + first[0]] += (vint)1; /* one outcome for the whole block */
+    } else {
+        UNROLL_LOOP(MAP_OP_OUTCOMES)
+        for (int k = 0; k < MAP_OP_OUTCOMES; ++k)
+            acc->count[MAP_STAT_OUTCOME + k] += VMASK01(outcome == k);
+    }
+    if (VANY((p.h.opcode & (MAP_OP_FILLED | MAP_OP_REG_REMOVED | MAP_OP_OCCLUDED)) != 0)) {
+        acc->count[MAP_STAT_FILLED] += VMASK01((p.h.opcode & MAP_OP_FILLED) != 0);
+        acc->count[MAP_STAT_REG_REMOVED] += VMASK01((p.h.opcode & MAP_OP_REG_REMOVED) != 0);
+        acc->count[MAP_STAT_OCCLUDED] += VMASK01((p.h.opcode & MAP_OP_OCCLUDED) != 0);
+    }
     acc->count[MAP_STAT_VALID] += VMASK01(valid);
     acc->count[MAP_STAT_DEPTH_SET] += VMASK01(depth_set);
     if (VANY(scanned)) { /* most blocks scan nothing: every lane in bin 0 */
