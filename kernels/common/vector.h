@@ -155,6 +155,23 @@ static inline int lsd_any16(const char16 c)
 
 #define VLANE_LOOP(l) for (int l = 0; l < LSD_VEC; ++l)
 
+/* VSTREAM16(v, p): store a 16-lane vector to global memory that is written once and not read
+ * again soon (a pipeline's output stream), bypassing the caches where the compiler can
+ * (non-temporal store: no read-for-ownership of the destination lines; measured on PoCL with two
+ * cores: -4 % for the mapping core's records and depth). p must be 64-byte aligned: a buffer's
+ * base is (CL_DEVICE_MEM_BASE_ADDR_ALIGN is at least the size of long16) and the callers store
+ * whole 64-byte blocks. */
+#if defined(__has_builtin)
+#if __has_builtin(__builtin_nontemporal_store)
+#define LSD_HAVE_NT_STORE 1
+#endif
+#endif
+#ifdef LSD_HAVE_NT_STORE
+#define VSTREAM16(v, p) __builtin_nontemporal_store((v), (p))
+#else
+#define VSTREAM16(v, p) (*(p) = (v))
+#endif
+
 /* VSLIDEN(n, a, b, m) for n = 8 or 16 and a constant 0 <= m <= n: lanes m .. n - 1 of a followed
  * by lanes 0 .. m - 1 of b, i.e. the n consecutive elements starting m elements into a..b. One
  * register shuffle instead of an unaligned reload of a just-stored array (which stalls on store

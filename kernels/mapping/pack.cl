@@ -64,8 +64,13 @@ static inline void map_pack_block(const map_px p, const size_t i0, const int x0,
     const vint valid = p.h.valid != 0;
     const vint depth_set = valid & (p.h.sidepth >= MAP_PACK_MIN_SIDEPTH);
     const vint scanned = p.steps > 0;
+#if MAP_UNROLL == 16 /* 64-byte aligned blocks of the output streams */
+    VSTREAM16(VSEL((vfloat)-1.0f, p.h.sidepth, depth_set), (__global float16 *)(depth_idepth + i0));
+    VSTREAM16(VSEL((vfloat)-1.0f, p.h.svar, depth_set), (__global float16 *)(depth_var + i0));
+#else
     VSTORE(VSEL((vfloat)-1.0f, p.h.sidepth, depth_set), depth_idepth + i0);
     VSTORE(VSEL((vfloat)-1.0f, p.h.svar, depth_set), depth_var + i0);
+#endif
     VSTORE(VLOAD(heat + i0) + VMASK01(scanned), heat + i0);
 
     /* records */
@@ -75,7 +80,8 @@ static inline void map_pack_block(const map_px p, const size_t i0, const int x0,
     const vint f_op = VCLAMP(p.h.opcode, 0, 255);
 #if MAP_UNROLL == 16 && defined(__ENDIAN_LITTLE__)
     /* the mirror of map_unpack_block: the six field vectors interleaved into the 96 words of the
-     * 16 records by register shuffles, written as six 16-word vectors */
+     * 16 records by register shuffles, written as six 16-word vectors (streaming stores: the
+     * records are read back only by the next update) */
     uint16 f[6];
     f[0] = as_uint16(f_valid | ((f_bl & 0xff) << 8) | (f_validity << 16) | (f_op << 24));
     f[1] = as_uint16(p.h.next_stereo);
@@ -91,13 +97,13 @@ static inline void map_pack_block(const map_px p, const size_t i0, const int x0,
     ((16 * (k) + (j)) % 6 < 2 ? (j) : ((16 * (k) + (j)) % 6 < 4 ? 16 + (j) : -1))
 #define MAP_PACK_MERGE_C(j, k, q) ((16 * (k) + (j)) % 6 < 4 ? (j) : 16 + (j))
 #define MAP_PACK_WORDS(k)                                                                        \
-    VSTOREN(16,                                                                                  \
+    VSTREAM16(                                                                                   \
             VSHUFFLE2_16(VSHUFFLE2_16(VSHUFFLE2_16(f[0], f[1], LSD_LANES16(MAP_PACK_IX, k, 0)),  \
                                       VSHUFFLE2_16(f[2], f[3], LSD_LANES16(MAP_PACK_IX, k, 2)),  \
                                       LSD_LANES16(MAP_PACK_MERGE_AB, k, 0)),                     \
                          VSHUFFLE2_16(f[4], f[5], LSD_LANES16(MAP_PACK_IX, k, 4)),               \
                          LSD_LANES16(MAP_PACK_MERGE_C, k, 0)),                                   \
-            words + 16 * (k))
+            (__global uint16 *)(words + 16 * (k)))
     MAP_PACK_WORDS(0);
     MAP_PACK_WORDS(1);
     MAP_PACK_WORDS(2);
