@@ -71,7 +71,7 @@ static inline void map_pack_block(const map_px p, const size_t i0, const int x0,
     VSTORE(VSEL((vfloat)-1.0f, p.h.sidepth, depth_set), depth_idepth + i0);
     VSTORE(VSEL((vfloat)-1.0f, p.h.svar, depth_set), depth_var + i0);
 #endif
-    VSTORE(VLOAD(heat + i0) + VMASK01(scanned), heat + i0);
+    if (VANY(scanned)) VSTORE(VLOAD(heat + i0) + VMASK01(scanned), heat + i0);
 
     /* records */
     const vint f_valid = VMASK01(valid);
