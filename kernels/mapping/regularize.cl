@@ -170,8 +170,10 @@ static inline void map_reg_emit(__local const map_reg_state *st, const int row, 
             const vfloat diff = s_idepth - c_idepth;
             const vint outlier = (diff * diff) > (s_var + c_var);
             const vint inlier = m & (outlier == 0);
-            n_occ += VMASK01(m & outlier & (s_idepth > c_idepth));
-            n_not += VMASK01(inlier);
+            if (u.remove_occlusions) { /* the counts matter only for occlusion removal */
+                n_occ += VMASK01(m & outlier & (s_idepth > c_idepth));
+                n_not += VMASK01(inlier);
+            }
             val_sum = VSEL(val_sum, val_sum + s_validity, inlier);
             /* 1 / (s.var + d2 REG_DIST_VAR), precomputed at push. An if-chain, not a pointer
              * select: PoCL 3.0 miscompiles selects between __local pointers (measured). */
