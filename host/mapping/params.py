@@ -14,6 +14,10 @@ MAPPING_PARAMS = ParamTable("mapping", [
           "parallel pipelines (compute units), each a band of image rows"),
     Param("MAP_MAX_WIDTH", 640, tuple(range(64, 2049, 16)),
           "row-buffer length in pixels: the widest image the build supports"),
+    Param("MAP_GATHER", 0, (0, 1),
+          "how the lanes' 2x2 windows are read: a lane loop the compiler may turn into hardware "
+          "gathers (0), or per-lane loads built into vectors (1; for targets with slow gathers, "
+          "e.g. AMD Zen 3)"),
     Param("MAP_VARIANT", "dataflow", ("dataflow", "fused"),
           "the stage kernels joined by channels, or the same stage functions fused in one kernel",
           kind="host"),

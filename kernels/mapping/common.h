@@ -127,6 +127,7 @@ static inline float map_interp(__global const float *restrict img, const int wid
 #endif
 typedef MAP_CACHE_T map_cache_t;
 
+#if MAP_GATHER == 0
 /* The 2x2 windows of lanes 0 .. n - 1 (n <= 8): q00 = img(x, y), q01 = img(x + 1, y), q10 =
  * img(x, y + 1), q11 = img(x + 1, y + 1) at x = xs[l], y = ys[l] (int offsets: 32-bit gathers). */
 static inline void map_gather_lanes(__global const map_cache_t *restrict img, const int width,
@@ -142,12 +143,13 @@ static inline void map_gather_lanes(__global const map_cache_t *restrict img, co
     }
 }
 
-/* MAP_GATHER_WINDOW(n, img, width, ix, iy, p00, p01, p10, p11): the 2x2 windows of n lanes
- * (VTYPEN(int, n) positions) as four VTYPEN(MAP_CACHE_T, n) vectors. LLVM vectorises the lane
- * loop 8 lanes wide (256-bit gathers, also with AVX-512), so 16 lanes are gathered as two halves
- * into separate arrays: a 16-lane reload of one array written by two 8-lane stores would defeat
- * store-to-load forwarding (measured: the hottest stall of the fast part on PoCL 3.0), while an
- * 8-lane array written and read whole stays in registers. */
+/* MAP_GATHER 0 -- MAP_GATHER_WINDOW(n, img, width, ix, iy, p00, p01, p10, p11): the 2x2 windows
+ * of n lanes (VTYPEN(int, n) positions) as four VTYPEN(MAP_CACHE_T, n) vectors, by a loop over
+ * the lanes into private arrays. LLVM vectorises the lane loop 8 lanes wide (256-bit hardware
+ * gathers with AVX2 and AVX-512 where the target's gathers are fast, e.g. Intel Xeon), so 16
+ * lanes are gathered as two halves into separate arrays: a 16-lane reload of one array written
+ * by two 8-lane stores would defeat store-to-load forwarding (measured: the hottest stall of the
+ * fast part on PoCL 3.0), while an 8-lane array written and read whole stays in registers. */
 #define MAP_GATHER_HALF(n, img, width, ix, iy, a00, a01, a10, a11)                               \
     int a00##_x[n], a00##_y[n];                                                                  \
     VSTOREN(n, ix, a00##_x);                                                                     \
@@ -176,6 +178,35 @@ static inline void map_gather_lanes(__global const map_cache_t *restrict img, co
         p11 = (VTYPEN(MAP_CACHE_T, 16))(VLOADN(8, g11), VLOADN(8, h11));                         \
     }
 #define MAP_GATHER_WINDOW(n, ...) LSD_CAT(MAP_GATHER_WINDOW_, n)(__VA_ARGS__)
+#else
+/* MAP_GATHER 1 -- the same windows, each vector built from its lanes' loads as a vector literal,
+ * so that it never goes through a private array. For targets whose hardware gathers are slow and
+ * which LLVM therefore gives scalar loads (AMD Zen 3, AVX2): there the lane loop above writes its
+ * arrays 4 lanes at a time and the 8-lane reload fails store-to-load forwarding (measured with
+ * perf on PoCL 3.0: the hottest instruction of the fast part; this form: -7 % per update with
+ * MAP_UNROLL 8). With fast gathers, the loop is the better form: this one makes 4 n loads and
+ * lane inserts. */
+#define LSD_LANES_OF_1(F, o) F(o)
+#define LSD_LANES_OF_2(F, o) F((o).s0), F((o).s1)
+#define LSD_LANES_OF_4(F, o) F((o).s0), F((o).s1), F((o).s2), F((o).s3)
+#define LSD_LANES_OF_8(F, o) LSD_LANES_OF_4(F, (o).lo), LSD_LANES_OF_4(F, (o).hi)
+#define LSD_LANES_OF_16(F, o) LSD_LANES_OF_8(F, (o).lo), LSD_LANES_OF_8(F, (o).hi)
+#define MAP_GATHER_VEC(n, F, o) ((VTYPEN(MAP_CACHE_T, n))(LSD_CAT(LSD_LANES_OF_, n)(F, o)))
+#define MAP_GATHER_WINDOW(n, img, width, ix, iy, p00, p01, p10, p11)                             \
+    {                                                                                            \
+        const VTYPEN(int, n) map_g_o = (iy) * (width) + (ix);                                    \
+        __global const map_cache_t *restrict map_g_r0 = (img);                                   \
+        __global const map_cache_t *restrict map_g_r1 = (img) + (width);                         \
+        p00 = MAP_GATHER_VEC(n, MAP_G_R0A, map_g_o);                                             \
+        p01 = MAP_GATHER_VEC(n, MAP_G_R0B, map_g_o);                                             \
+        p10 = MAP_GATHER_VEC(n, MAP_G_R1A, map_g_o);                                             \
+        p11 = MAP_GATHER_VEC(n, MAP_G_R1B, map_g_o);                                             \
+    }
+#define MAP_G_R0A(i) map_g_r0[(i)]
+#define MAP_G_R0B(i) map_g_r0[(i) + 1]
+#define MAP_G_R1A(i) map_g_r1[(i)]
+#define MAP_G_R1B(i) map_g_r1[(i) + 1]
+#endif
 
 static inline float map_interp_cache(__global const map_cache_t *restrict img, const int width,
                                      const float x, const float y)

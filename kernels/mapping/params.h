@@ -11,6 +11,10 @@
  * |                 |         |                    | fixed-point bilinear interpolation (1) or float  |
  * | MAP_CU          | 2       | 1 .. 8             | parallel pipelines, each a band of image rows    |
  * | MAP_MAX_WIDTH   | 640     | 64 .. 2048, /16    | row-buffer length: the widest image supported    |
+ * | MAP_GATHER      | 0       | 0, 1               | how the lanes' 2x2 windows are read: a lane loop |
+ * |                 |         |                    | the compiler may turn into hardware gathers (0), |
+ * |                 |         |                    | or per-lane loads built into vectors (1; for     |
+ * |                 |         |                    | targets with slow gathers, e.g. AMD Zen 3)       |
  *
  * The slow part (unpack .. epipolar, depth .. pack) moves MAP_UNROLL consecutive pixels of a row
  * per iteration; the image width must be a multiple of MAP_UNROLL (the host checks). The fast part
@@ -34,6 +38,9 @@
 #ifndef MAP_MAX_WIDTH
 #define MAP_MAX_WIDTH 640
 #endif
+#ifndef MAP_GATHER
+#define MAP_GATHER 0
+#endif
 
 #if MAP_UNROLL != 1 && MAP_UNROLL != 2 && MAP_UNROLL != 4 && MAP_UNROLL != 8 && MAP_UNROLL != 16
 #error "MAP_UNROLL must be 1, 2, 4, 8 or 16"
@@ -50,6 +57,10 @@
 #endif
 #if MAP_MAX_WIDTH < 64 || MAP_MAX_WIDTH > 2048 || MAP_MAX_WIDTH % 16 != 0
 #error "MAP_MAX_WIDTH must be a multiple of 16 in 64..2048"
+#endif
+
+#if MAP_GATHER != 0 && MAP_GATHER != 1
+#error "MAP_GATHER must be 0 or 1"
 #endif
 
 #ifdef LSD_CU

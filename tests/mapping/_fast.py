@@ -40,9 +40,10 @@ END_POSITION = 8.0
 
 # ------------------------------------------------------------------------------- kernels ----
 def mapping_defines(unroll: int = 8, fast_unroll: int = 8, compute_units: int = 1,
-                    fixed_point: int = 0) -> dict:
+                    fixed_point: int = 0, gather: int = 0) -> dict:
     values = MAPPING_PARAMS.resolve({"MAP_UNROLL": unroll, "MAP_FAST_UNROLL": fast_unroll,
-                                     "MAP_CU": compute_units, "MAP_FIXED_POINT": fixed_point})
+                                     "MAP_CU": compute_units, "MAP_FIXED_POINT": fixed_point,
+                                     "MAP_GATHER": gather})
     return MAPPING_PARAMS.defines(values)
 
 

@@ -23,9 +23,10 @@ from host.mapping.params import MAPPING_PARAMS
 from host.mapping.types import from_blocks, to_blocks
 
 
-def stage_program(runtime, stage: str, unroll: int, compute_units: int, fixed_point: int = 0):
+def stage_program(runtime, stage: str, unroll: int, compute_units: int, fixed_point: int = 0,
+                  gather: int = 0):
     values = MAPPING_PARAMS.resolve({"MAP_UNROLL": unroll, "MAP_CU": compute_units,
-                                     "MAP_FIXED_POINT": fixed_point})
+                                     "MAP_FIXED_POINT": fixed_point, "MAP_GATHER": gather})
     return runtime.program(f"mapping/{stage}.cl", MAPPING_PARAMS.defines(values))
 
 

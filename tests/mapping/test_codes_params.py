@@ -172,7 +172,7 @@ def test_header_checks_allow_exactly_the_table_choices():
 def test_defaults_resolve_to_the_documented_values():
     values = MAPPING_PARAMS.resolve({})
     assert values == {"MAP_UNROLL": 8, "MAP_FAST_UNROLL": 8, "MAP_FIXED_POINT": 0, "MAP_CU": 2,
-                      "MAP_MAX_WIDTH": 640, "MAP_VARIANT": "dataflow"}
+                      "MAP_MAX_WIDTH": 640, "MAP_GATHER": 0, "MAP_VARIANT": "dataflow"}
     assert "MAP_VARIANT" not in MAPPING_PARAMS.defines(values)  # a host choice, no -D
 
 

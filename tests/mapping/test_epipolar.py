@@ -150,10 +150,10 @@ def traces(inputs):
 
 
 # --------------------------------------------------------------------------------- runs ----
-def run_epipolar(runtime, checked, u, img, unroll, cu, fixed_point):
+def run_epipolar(runtime, checked, u, img, unroll, cu, fixed_point, gather=0):
     """(epl per CU as per-pixel arrays, jobs per CU including the end job)."""
     h, w = checked.shape
-    program = stage_program(runtime, "epipolar", unroll, cu, fixed_point)
+    program = stage_program(runtime, "epipolar", unroll, cu, fixed_point, gather)
     blocks = cu_blocks(checked, cu, DEPTH_OBSERVE, unroll)
     n_blk = max(len(b) for b in blocks)
     cache = to_q88(img) if fixed_point else np.ascontiguousarray(img, np.float32)
@@ -184,14 +184,16 @@ def job_namer(jobs_ref_pixels):
 
 # -------------------------------------------------------------------------------- tests ----
 @pytest.mark.parametrize("name", SCENARIOS)
-@pytest.mark.parametrize("fixed_point", [0, 1])
+@pytest.mark.parametrize("fixed_point, gather", [(0, 0), (1, 0), (0, 1), (1, 1)],
+                         ids=["float-loop", "fixed-loop", "float-lanes", "fixed-lanes"])
 @pytest.mark.parametrize("cu", [1, 2])
 @pytest.mark.parametrize("unroll", [1, 8, 16])
 def test_epipolar_matches_reference_per_compute_unit(runtime, inputs, name, unroll, cu,
-                                                     fixed_point):
+                                                     fixed_point, gather):
+    """The keyframe samples K go through map_interp_cache_v: both window reads (MAP_GATHER)."""
     checked, u, img = inputs[name]
     h, w = checked.shape
-    got_epl, got_jobs = run_epipolar(runtime, checked, u, img, unroll, cu, fixed_point)
+    got_epl, got_jobs = run_epipolar(runtime, checked, u, img, unroll, cu, fixed_point, gather)
     expected = reference_per_cu(checked, u, img, cu, fixed_point)
     for c, ((r0, r1), (epl, jobs)) in enumerate(zip(cu_rows(h, cu, DEPTH_OBSERVE), expected)):
         where = f"{name}: CU {c} rows [{r0}, {r1})"

@@ -32,9 +32,9 @@ def scans(pair, update):
     return scan_jobs(pair, update, pair.kf_image, fraction=0.1)
 
 
-def _run(runtime, pair, update, cache, groups, cu, fast_unroll, fixed_point):
+def _run(runtime, pair, update, cache, groups, cu, fast_unroll, fixed_point, gather=0):
     program = runtime.program("mapping/fetch.cl", mapping_defines(
-        fast_unroll=fast_unroll, compute_units=cu, fixed_point=fixed_point))
+        fast_unroll=fast_unroll, compute_units=cu, fixed_point=fixed_point, gather=gather))
     args = {"u": update, "bands": bands_buffer(runtime, pair.kf_image.shape[0], cu),
             "ref_cache": image_buffer(runtime, cache)}
     out = run_stage(runtime, MapFetch, program, cu, 8, fast_unroll, fixed_point,
@@ -43,15 +43,18 @@ def _run(runtime, pair, update, cache, groups, cu, fast_unroll, fixed_point):
     return out["ch_fetch_to_subpixel"]
 
 
-@pytest.mark.parametrize("fixed_point", [0, 1])
+@pytest.mark.parametrize("fixed_point, gather", [(0, 0), (1, 0), (0, 1), (1, 1)],
+                         ids=["float-loop", "fixed-loop", "float-lanes", "fixed-lanes"])
 @pytest.mark.parametrize("cu", [1, 2])
-@pytest.mark.parametrize("fast_unroll", [1, 8, 16])
-def test_fetch_matches_reference(runtime, pair, update, scans, fast_unroll, cu, fixed_point):
+@pytest.mark.parametrize("fast_unroll", [1, 4, 8, 16])
+def test_fetch_matches_reference(runtime, pair, update, scans, fast_unroll, cu, fixed_point,
+                                 gather):
+    """Both ways of reading the windows (MAP_GATHER 0 / 1) on every lane count."""
     cache = ref_cache(pair, fixed_point)
     chains = [fast_chain(scans.jobs[i], cache, fast_unroll)
               for i in rows_of_band(scans.y, pair.kf_image.shape[0], cu)]
     got = _run(runtime, pair, update, cache, [c["ch_generate_to_fetch"] for c in chains], cu,
-               fast_unroll, fixed_point)
+               fast_unroll, fixed_point, gather)
     for c in range(cu):
         assert_same(got[c], chains[c]["ch_fetch_to_subpixel"], f"cu {c} ch_fetch_to_subpixel")
 
@@ -67,8 +70,9 @@ def _edge_positions(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
     return xs, ys
 
 
+@pytest.mark.parametrize("gather", [0, 1])
 @pytest.mark.parametrize("fixed_point", [0, 1])
-def test_fetch_at_fraction_edges_and_image_corners(runtime, pair, update, fixed_point):
+def test_fetch_at_fraction_edges_and_image_corners(runtime, pair, update, fixed_point, gather):
     """Q0.8 weights truncate (1/512 -> 0, 0.9999 -> 255); the window at (0, 0) and just
     below (w - 1, h - 1) stays inside the image; the last group is the end group."""
     cache = ref_cache(pair, fixed_point)
@@ -78,7 +82,7 @@ def test_fetch_at_fraction_edges_and_image_corners(runtime, pair, update, fixed_
     valid[-8:] = -1                                              # the last group ends the stream
     dt = fast_dtypes(8, bool(fixed_point))
     groups = pack({"x": xs, "y": ys, "valid": valid}, dt["map_points"], 8)
-    got = _run(runtime, pair, update, cache, [groups], 1, 8, fixed_point)
+    got = _run(runtime, pair, update, cache, [groups], 1, 8, fixed_point, gather)
     expected = map_fetch(cache, np.stack([xs, ys], axis=1))
     expected["valid"] = valid
     assert_same(got[0], pack({f: expected[f] for f in expected.dtype.names}, dt["map_window"], 8),

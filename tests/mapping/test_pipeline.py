@@ -9,7 +9,7 @@ reference BYTE FOR BYTE (on PoCL, whose float32 division and sqrt are correctly 
 records, tracking depth (depth_idepth, depth_var), the integer statistics and the float sums
 (per row float32, summed in row order as float64). The settings
 are a small grid in which every value of MAP_UNROLL {1, 8, 16}, MAP_FAST_UNROLL {1, 8, 16},
-MAP_CU {1, 2, 3} and MAP_FIXED_POINT {0, 1} occurs, not the full product.
+MAP_CU {1, 2, 3}, MAP_FIXED_POINT {0, 1} and MAP_GATHER {0, 1} occurs, not the full product.
 
 Also: the result does not depend on MAP_CU; tracking flags on / off; the observe / fill /
 regularise switches; the fast-part FIFOs growing after an overflow (rerun, heat map counted
@@ -39,21 +39,23 @@ from host.reference.mapping.lifecycle import map_propagate, map_scale
 
 from .conftest import H, W, to_q88, tracking_flags, update_for
 
-#: (MAP_UNROLL, MAP_FAST_UNROLL, MAP_CU, MAP_FIXED_POINT): each value of each parameter occurs.
-#: The other tests reuse these and DEFAULT, so that few programs are built (cold PoCL cache).
-SETTINGS = [(1, 1, 1, 0), (8, 16, 2, 1), (16, 8, 3, 0), (16, 1, 2, 1), (8, 8, 3, 0)]
+#: (MAP_UNROLL, MAP_FAST_UNROLL, MAP_CU, MAP_FIXED_POINT, MAP_GATHER): each value of each
+#: parameter occurs. The other tests reuse these and DEFAULT, so that few programs are built
+#: (cold PoCL cache).
+SETTINGS = [(1, 1, 1, 0, 0), (8, 16, 2, 1, 1), (16, 8, 3, 0, 1), (16, 1, 2, 1, 0), (8, 8, 3, 0, 1),
+            (16, 16, 2, 0, 1)]
 VARIANTS = ["dataflow", "fused"]
-DEFAULT = (8, 8, 2, 0)
+DEFAULT = (8, 8, 2, 0, 0)
 
 
 def _params(setting, variant: str) -> dict:
-    unroll, fast, cu, fp = setting
+    unroll, fast, cu, fp, gather = setting
     return {"MAP_UNROLL": unroll, "MAP_FAST_UNROLL": fast, "MAP_CU": cu, "MAP_FIXED_POINT": fp,
-            "MAP_VARIANT": variant}
+            "MAP_GATHER": gather, "MAP_VARIANT": variant}
 
 
 def _setting_id(s) -> str:
-    return "u%d-fu%d-cu%d-fp%d" % s
+    return "u%d-fu%d-cu%d-fp%d-g%d" % s
 
 
 # ------------------------------------------------------------------------------- helpers ----
@@ -241,7 +243,7 @@ def test_result_does_not_depend_on_compute_units(runtime, pair, state, pipes, de
     """Records, tracking depth and every statistic (the float sums are per row) are identical
     for 1, 2 and 3 bands."""
     u = update_for(pair)
-    runs = {cu: run_update(runtime, pipes((8, 8, cu, 0), variant), devices[False], state, u)
+    runs = {cu: run_update(runtime, pipes((8, 8, cu, 0, 0), variant), devices[False], state, u)
             for cu in (1, 2, 3)}
     for cu in (2, 3):
         assert_runs_equal(runs[cu], runs[1], f"{variant}: MAP_CU={cu} vs 1")
@@ -301,7 +303,7 @@ def test_update_switches_match_reference(exact, runtime, pair, state, pipes, dev
 
 
 # ----------------------------------------------------------------------- FIFOs, heat map ----
-@pytest.mark.parametrize("setting", [DEFAULT, (16, 1, 2, 1)], ids=_setting_id)
+@pytest.mark.parametrize("setting", [DEFAULT, (16, 1, 2, 1, 0)], ids=_setting_id)
 def test_fast_part_fifos_grow_and_the_update_reruns(exact, runtime, pair, camera_pipe, devices,
                                                     reference, state, setting):
     """With fast-part FIFOs far too small the first pass overflows; the pipeline grows them and
@@ -380,7 +382,7 @@ def test_width_above_the_row_buffers_is_an_input_error(runtime, width, max_width
 @pytest.fixture(scope="module")
 def keyframe_change(runtime, pair):
     """A DepthMap (fixed-point caches) and the two keyframes' pyramids."""
-    dm = DepthMap(runtime, pair.camera, _params((16, 1, 2, 1), "dataflow"))
+    dm = DepthMap(runtime, pair.camera, _params((16, 1, 2, 1, 0), "dataflow"))
     old = FramePyramid(runtime, pair.camera, fixed_point=True).load(pair.kf_image)
     new = FramePyramid(runtime, pair.camera, fixed_point=True).load(pair.ref_image)
     return dm, old, new
