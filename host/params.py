@@ -169,12 +169,16 @@ def tuning_files(table: ParamTable, folder: Path) -> list[tuple[Path, str]]:
 
 
 def find_tuning(table: ParamTable, folder: Path, device_name: str) -> Path | None:
-    """The first tuning file in ``folder`` whose ``device`` is contained in ``device_name``
-    (case-insensitive), e.g. "Portable Computing Language / basic" matches the basic PoCL driver."""
+    """The tuning file in ``folder`` whose ``device`` is contained in ``device_name``
+    (case-insensitive), e.g. "Portable Computing Language / basic" matches the basic PoCL driver.
+    Where several match, the most specific (longest ``device``) wins, so that a file measured on
+    one CPU ("... / pthread-AMD EPYC") beats the driver's general file ("... / pthread"); among
+    equally long ones, the order of :func:`tuning_files`."""
+    best, best_len = None, -1
     for f, dev in tuning_files(table, folder):
-        if dev and dev.lower() in device_name.lower():
-            return f
-    return None
+        if dev and dev.lower() in device_name.lower() and len(dev) > best_len:
+            best, best_len = f, len(dev)
+    return best
 
 
 def save_tuning(path: str | Path, table: ParamTable, values: Mapping[str, Any], device: str,

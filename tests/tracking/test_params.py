@@ -11,7 +11,7 @@ import pytest
 
 from host import KERNEL_DIR
 from host.errors import InputError, ParamError
-from host.params import load_tuning, save_tuning
+from host.params import find_tuning, load_tuning, save_tuning
 from host.tracking.params import TRACKING_PARAMS
 from params_header import ParamsHeader, assert_same_choices, assert_same_defaults, assert_same_names
 
@@ -165,3 +165,33 @@ def test_load_tuning_of_a_missing_file_is_an_input_error(tmp_path):
     path = tmp_path / "absent.json"
     with pytest.raises(InputError, match="absent.json"):
         load_tuning(path, TRACKING_PARAMS)
+
+
+def _device_file(tmp_path, name, device, default=False):
+    return _write(tmp_path, {**_tuning(), "device": device, "default": default}, name)
+
+
+def test_find_tuning_prefers_the_most_specific_device(tmp_path):
+    """A file measured on one CPU beats the driver's general file, whatever their order."""
+    general = _device_file(tmp_path, "a-general.json", "Portable Computing Language / pthread",
+                           default=True)
+    epyc = _device_file(tmp_path, "z-epyc.json", "Portable Computing Language / pthread-AMD EPYC")
+    _device_file(tmp_path, "basic.json", "Portable Computing Language / basic")
+    name = "Portable Computing Language / pthread-AMD EPYC 7763 64-Core Processor"
+    assert find_tuning(TRACKING_PARAMS, tmp_path, name) == epyc
+    assert find_tuning(TRACKING_PARAMS, tmp_path, "portable computing language / pthread-Intel(R) "
+                       "Xeon(R)") == general
+    assert find_tuning(TRACKING_PARAMS, tmp_path, "NVIDIA CUDA / NVIDIA H100") is None
+
+
+def test_every_project_tuning_file_is_valid_for_its_table():
+    """The files in tuning/ are data the launchers read back: each one loads against its table."""
+    from host import TUNING_DIR
+    from host.mapping.params import MAPPING_PARAMS
+
+    tables = {"tracking": TRACKING_PARAMS, "mapping": MAPPING_PARAMS}
+    files = sorted(TUNING_DIR.glob("*.json"))
+    assert files
+    for f in files:
+        doc = json.loads(f.read_text())
+        load_tuning(f, tables[doc["pipeline"]])
