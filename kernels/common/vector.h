@@ -155,6 +155,18 @@ static inline int lsd_any16(const char16 c)
 
 #define VLANE_LOOP(l) for (int l = 0; l < LSD_VEC; ++l)
 
+/* VLANES_OF(n, F, o): F(lane) for each lane of the n-lane vector o, as a comma-separated list:
+ * (F(o.s0), F(o.s1), ..) for n > 1, F(o) for n == 1. Used inside a vector literal it builds a
+ * vector lane by lane from loads without a private array, whose whole-vector reload after a lane
+ * loop filled it a few lanes at a time would fail store-to-load forwarding (MAP_GATHER 1,
+ * TRACK_GATHER 1). */
+#define LSD_LANES_OF_1(F, o) F(o)
+#define LSD_LANES_OF_2(F, o) F((o).s0), F((o).s1)
+#define LSD_LANES_OF_4(F, o) F((o).s0), F((o).s1), F((o).s2), F((o).s3)
+#define LSD_LANES_OF_8(F, o) LSD_LANES_OF_4(F, (o).lo), LSD_LANES_OF_4(F, (o).hi)
+#define LSD_LANES_OF_16(F, o) LSD_LANES_OF_8(F, (o).lo), LSD_LANES_OF_8(F, (o).hi)
+#define VLANES_OF(n, F, o) LSD_CAT(LSD_LANES_OF_, n)(F, o)
+
 /* VSTREAM16(v, p): store a 16-lane vector to global memory that is written once and not read
  * again soon (a pipeline's output stream), bypassing the caches where the compiler can
  * (non-temporal store: no read-for-ownership of the destination lines; measured on PoCL with two

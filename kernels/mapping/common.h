@@ -186,12 +186,7 @@ static inline void map_gather_lanes(__global const map_cache_t *restrict img, co
  * perf on PoCL 3.0: the hottest instruction of the fast part; this form: -7 % per update with
  * MAP_UNROLL 8). With fast gathers, the loop is the better form: this one makes 4 n loads and
  * lane inserts. */
-#define LSD_LANES_OF_1(F, o) F(o)
-#define LSD_LANES_OF_2(F, o) F((o).s0), F((o).s1)
-#define LSD_LANES_OF_4(F, o) F((o).s0), F((o).s1), F((o).s2), F((o).s3)
-#define LSD_LANES_OF_8(F, o) LSD_LANES_OF_4(F, (o).lo), LSD_LANES_OF_4(F, (o).hi)
-#define LSD_LANES_OF_16(F, o) LSD_LANES_OF_8(F, (o).lo), LSD_LANES_OF_8(F, (o).hi)
-#define MAP_GATHER_VEC(n, F, o) ((VTYPEN(MAP_CACHE_T, n))(LSD_CAT(LSD_LANES_OF_, n)(F, o)))
+#define MAP_GATHER_VEC(n, F, o) ((VTYPEN(MAP_CACHE_T, n))(VLANES_OF(n, F, o)))
 #define MAP_GATHER_WINDOW(n, img, width, ix, iy, p00, p01, p10, p11)                             \
     {                                                                                            \
         const VTYPEN(int, n) map_g_o = (iy) * (width) + (ix);                                    \

@@ -31,29 +31,53 @@ static inline void track_interp_block(__global const track_pixel *restrict frame
     const vfloat y0f = VCONVERT(float, VCONVERT(int, uv.v));
     const vfloat fx = uv.u - x0f;
     const vfloat fy = uv.v - y0f;
+    vpixel win[4][4]; /* win[r][c]: pixel (x0 - 1 + c, y0 - 1 + r) of every lane */
+#if TRACK_GATHER == 0
+    /* lane by lane: 4 row reads of 4 pixels each, into private arrays */
     int xs[LSD_VEC], ys[LSD_VEC];
     VSTORE(VCONVERT(int, x0f), xs);
     VSTORE(VCONVERT(int, y0f), ys);
-    /* the window, lane by lane: 4 row reads of 4 pixels each */
-    track_pixel win[4][4][LSD_VEC];
+    track_pixel lanes[4][4][LSD_VEC];
     VLANE_LOOP(l) {
         __global const track_pixel *origin =
             frame + (size_t)(ys[l] - 1) * (size_t)width + (size_t)(xs[l] - 1);
         UNROLL_LOOP(4)
         for (int r = 0; r < 4; ++r) {
             const track_pixel4 row = VLOADN(4, origin + r * width);
-            win[r][0][l] = row.s0;
-            win[r][1][l] = row.s1;
-            win[r][2][l] = row.s2;
-            win[r][3][l] = row.s3;
+            lanes[r][0][l] = row.s0;
+            lanes[r][1][l] = row.s1;
+            lanes[r][2][l] = row.s2;
+            lanes[r][3][l] = row.s3;
         }
     }
+    UNROLL_LOOP(4)
+    for (int r = 0; r < 4; ++r) {
+        UNROLL_LOOP(4)
+        for (int c = 0; c < 4; ++c) win[r][c] = VLOAD(lanes[r][c]);
+    }
+#else
+    /* each of the 16 vectors a vector literal of its lanes' pixel loads: no private array, whose
+     * reload as a vector fails store-to-load forwarding after the lane loop above wrote it one
+     * pixel at a time (measured on AMD Zen 3, AVX2: the hottest instructions of the tracking
+     * core; this form: -22 % per frame) */
+    const vint origin = (VCONVERT(int, y0f) - 1) * width + (VCONVERT(int, x0f) - 1);
+    UNROLL_LOOP(4)
+    for (int r = 0; r < 4; ++r) {
+        UNROLL_LOOP(4)
+        for (int c = 0; c < 4; ++c) {
+            __global const track_pixel *restrict at = frame + (r * width + c);
+#define TRACK_AT(i) at[(i)]
+            win[r][c] = (vpixel)(VLANES_OF(LSD_VEC, TRACK_AT, origin));
+#undef TRACK_AT
+        }
+    }
+#endif
 #if TRACK_FIXED_POINT
     vint w[4][4];
     UNROLL_LOOP(4)
     for (int r = 0; r < 4; ++r) {
         UNROLL_LOOP(4)
-        for (int c = 0; c < 4; ++c) w[r][c] = VCONVERT(int, VLOAD(win[r][c]));
+        for (int c = 0; c < 4; ++c) w[r][c] = VCONVERT(int, win[r][c]);
     }
     const vint ax = VCONVERT(int, fx * 256.0f); /* truncation */
     const vint ay = VCONVERT(int, fy * 256.0f);
@@ -77,7 +101,7 @@ static inline void track_interp_block(__global const track_pixel *restrict frame
     UNROLL_LOOP(4)
     for (int r = 0; r < 4; ++r) {
         UNROLL_LOOP(4)
-        for (int c = 0; c < 4; ++c) w[r][c] = VLOAD(win[r][c]);
+        for (int c = 0; c < 4; ++c) w[r][c] = win[r][c];
     }
     const vfloat bx = 1.0f - fx;
     const vfloat by = 1.0f - fy;

@@ -9,6 +9,9 @@
  * | TRACK_UNROLL      | 16      | 1, 2, 4, 8, 16   | keypoints per loop iteration (vector lanes)     |
  * | TRACK_FIXED_POINT | 1       | 0, 1             | frame cache in Q8.8 fixed point (1) or float (0)|
  * | TRACK_CU          | 2       | 1 .. 8           | parallel pipelines, each a keypoint partition   |
+ * | TRACK_GATHER      | 0       | 0, 1             | how the 4x4 windows are read: a lane loop into  |
+ * |                   |         |                  | private arrays (0), or per-lane pixel loads     |
+ * |                   |         |                  | built into vectors (1; e.g. AMD Zen 3)          |
  *
  * TRACK_UNROLL keypoints move through every stage per loop iteration, as the lanes of OpenCL
  * vector types (kernels/common/vector.h); channel elements are blocks of TRACK_UNROLL keypoints.
@@ -31,6 +34,9 @@
 #ifndef TRACK_CU
 #define TRACK_CU 2
 #endif
+#ifndef TRACK_GATHER
+#define TRACK_GATHER 0
+#endif
 
 #if TRACK_BANKS != 1 && TRACK_BANKS != 2 && TRACK_BANKS != 4 && TRACK_BANKS != 8 && \
     TRACK_BANKS != 16 && TRACK_BANKS != 32 && TRACK_BANKS != 64
@@ -47,6 +53,9 @@
 #endif
 #if TRACK_CU < 1 || TRACK_CU > 8
 #error "TRACK_CU must be in 1..8"
+#endif
+#if TRACK_GATHER != 0 && TRACK_GATHER != 1
+#error "TRACK_GATHER must be 0 or 1"
 #endif
 
 /* The channel layer replicates channels per compute unit. */

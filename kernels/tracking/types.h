@@ -14,12 +14,13 @@
 
 /* Frame cache pixel: Q8.8 fixed point (value * 256) or float. */
 #if TRACK_FIXED_POINT
-typedef ushort track_pixel;
-typedef ushort4 track_pixel4;
+#define TRACK_PIXEL_T ushort
 #else
-typedef float track_pixel;
-typedef float4 track_pixel4;
+#define TRACK_PIXEL_T float
 #endif
+typedef TRACK_PIXEL_T track_pixel;
+typedef VTYPEN(TRACK_PIXEL_T, 4) track_pixel4;
+typedef VTYPE(TRACK_PIXEL_T) vpixel; /* one pixel per lane */
 
 /* ch_read_to_project: keypoint position in the keyframe camera frame. idepth = 1/z, and
  * idepth == 0 marks a padding lane (it flows through and is skipped like an invalid point). */

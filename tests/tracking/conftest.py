@@ -199,10 +199,10 @@ def reference_chain(xyzd: np.ndarray, iv: np.ndarray, pixels: np.ndarray, R: np.
 
 # --------------------------------------------------------------------------------- kernels ----
 def tracking_defines(unroll: int, compute_units: int, fixed_point: int = 1,
-                     banks: int | None = None) -> dict:
+                     banks: int | None = None, gather: int = 0) -> dict:
     """Validated -D defines for the tracking programs (banks default: ``unroll``)."""
     values = TRACKING_PARAMS.resolve({"TRACK_UNROLL": unroll, "TRACK_CU": compute_units,
-                                      "TRACK_FIXED_POINT": fixed_point,
+                                      "TRACK_FIXED_POINT": fixed_point, "TRACK_GATHER": gather,
                                       "TRACK_BANKS": unroll if banks is None else banks})
     return TRACKING_PARAMS.defines(values)
 

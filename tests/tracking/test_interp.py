@@ -21,24 +21,27 @@ from .conftest import (POINT_RTOL, assert_fields, frame_buffer, frame_pixels, pa
 ATOL = {"intensity": POINT_RTOL * 255, "gx": POINT_RTOL * 255, "gy": POINT_RTOL * 255}
 
 
-def _run_interp(runtime, camera, pixels, uv, fixed_point, unroll, cu, n_blk):
+def _run_interp(runtime, camera, pixels, uv, fixed_point, unroll, cu, n_blk, gather=0):
     program = runtime.program("tracking/pipeline.cl",
-                              tracking_defines(unroll, cu, fixed_point=fixed_point))
+                              tracking_defines(unroll, cu, fixed_point=fixed_point, gather=gather))
     out = run_stage(runtime, TrackInterp, program, cu, unroll, n_blk,
                     {"ch_project_to_interp": uv},
                     {"frame": frame_buffer(runtime, pixels), "width": np.int32(camera.width)})
     return out["ch_interp_to_residual"]
 
 
+@pytest.mark.parametrize("gather", [0, 1], ids=["loop", "lanes"])
 @pytest.mark.parametrize("fixed_point", [0, 1])
 @pytest.mark.parametrize("cu", [1, 2])
-@pytest.mark.parametrize("unroll", [1, 4, 16])
-def test_interp_matches_reference(runtime, camera, frame, keypoints, unroll, cu, fixed_point):
+@pytest.mark.parametrize("unroll", [1, 4, 8, 16])
+def test_interp_matches_reference(runtime, camera, frame, keypoints, unroll, cu, fixed_point,
+                                  gather):
+    """Both ways of reading the 4x4 windows (TRACK_GATHER 0 / 1) on every lane count."""
     px, pv, n_blk = pad_slots(*keypoints, cu, unroll)
     points, _ = track_read(px, pv)
     uv, _ = track_project(points, *small_motion(), camera)
     pixels = frame_pixels(frame, fixed_point)
-    got = _run_interp(runtime, camera, pixels, uv, fixed_point, unroll, cu, n_blk)
+    got = _run_interp(runtime, camera, pixels, uv, fixed_point, unroll, cu, n_blk, gather)
     assert_fields(got, track_interp(pixels, uv, bool(fixed_point)), "ch_interp_to_residual",
                   atol=ATOL)
 
@@ -57,8 +60,9 @@ def _extreme_positions(camera) -> np.ndarray:
     return uv
 
 
+@pytest.mark.parametrize("gather", [0, 1], ids=["loop", "lanes"])
 @pytest.mark.parametrize("fixed_point", [0, 1])
-def test_interp_at_window_extremes_and_fraction_edges(runtime, camera, frame, fixed_point):
+def test_interp_at_window_extremes_and_fraction_edges(runtime, camera, frame, fixed_point, gather):
     """1 < u < w-2 keeps the 4x4 window inside the image even at the extremes; Q0.8 weights
     truncate the fraction (1/512 -> 0, 255/256 -> 255)."""
     uv = _extreme_positions(camera)
@@ -68,14 +72,15 @@ def test_interp_at_window_extremes_and_fraction_edges(runtime, camera, frame, fi
     slots["u"], slots["v"] = 2.0, 2.0
     slots[:len(uv)] = uv
     pixels = frame_pixels(frame, fixed_point)
-    got = _run_interp(runtime, camera, pixels, slots, fixed_point, unroll, cu, n_blk)
+    got = _run_interp(runtime, camera, pixels, slots, fixed_point, unroll, cu, n_blk, gather)
     assert_fields(got, track_interp(pixels, slots, bool(fixed_point)), "extreme samples",
                   atol=ATOL)
 
 
+@pytest.mark.parametrize("gather", [0, 1], ids=["loop", "lanes"])
 @pytest.mark.parametrize("fixed_point", [0, 1])
 def test_interp_at_a_pixel_centre_returns_the_pixel_and_its_half_differences(
-        runtime, camera, frame, fixed_point):
+        runtime, camera, frame, fixed_point, gather):
     """Known answer: at integer (x, y) the sample is I(x, y) and (I(x+1,y) - I(x-1,y)) / 2 etc."""
     rng = np.random.default_rng(3)
     n = 64
@@ -84,7 +89,7 @@ def test_interp_at_a_pixel_centre_returns_the_pixel_and_its_half_differences(
     uv = np.zeros(n, TRACK_UV)
     uv["u"], uv["v"], uv["valid"] = xs, ys, 1
     got = _run_interp(runtime, camera, frame_pixels(frame, fixed_point), uv, fixed_point, 16, 1,
-                      n // 16)
+                      n // 16, gather)
     f = frame.astype(np.float64)
     np.testing.assert_array_equal(got["intensity"], f[ys, xs])
     np.testing.assert_array_equal(got["gx"], 0.5 * (f[ys, xs + 1] - f[ys, xs - 1]))

@@ -41,7 +41,7 @@ def test_header_checks_the_banks_unroll_constraint():
 def test_defaults_resolve_to_the_documented_values():
     values = TRACKING_PARAMS.resolve({})
     assert values == {"TRACK_BANKS": 16, "TRACK_UNROLL": 16, "TRACK_FIXED_POINT": 1,
-                      "TRACK_CU": 2, "TRACK_VARIANT": "dataflow"}
+                      "TRACK_CU": 2, "TRACK_GATHER": 0, "TRACK_VARIANT": "dataflow"}
     assert "TRACK_VARIANT" not in TRACKING_PARAMS.defines(values)  # a host choice, no -D
 
 
@@ -97,7 +97,7 @@ def _tuning(**overrides) -> dict:
     doc = {"format": "lsdflow-tuning", "version": 1, "pipeline": "tracking",
            "device": "Portable Computing Language / test",
            "params": {"TRACK_BANKS": 32, "TRACK_UNROLL": 8, "TRACK_FIXED_POINT": 0,
-                      "TRACK_CU": 4, "TRACK_VARIANT": "fused"},
+                      "TRACK_CU": 4, "TRACK_GATHER": 1, "TRACK_VARIANT": "fused"},
            "measured": {"track_ms_median": 1.25}}
     doc.update(overrides)
     return doc

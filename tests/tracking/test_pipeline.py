@@ -19,16 +19,18 @@ from host.tracking.types import NSUM, TRIU
 from .conftest import (assert_exact, assert_sums_close, frame_buffer, frame_pixels,
                        make_keypoints, reference_chain, small_motion, sum_scales, sum_tolerance)
 
-#: (TRACK_CU, TRACK_UNROLL, TRACK_BANKS, TRACK_FIXED_POINT): scalar, small and wide vectors,
-#: one and two lane-bank sets, one and two compute units, both frame caches
-SETTINGS = [(1, 1, 1, 0), (2, 4, 8, 1), (1, 16, 16, 1), (2, 16, 32, 0), (2, 8, 8, 1)]
+#: (TRACK_CU, TRACK_UNROLL, TRACK_BANKS, TRACK_FIXED_POINT, TRACK_GATHER): scalar, small and
+#: wide vectors, one and two lane-bank sets, one and two compute units, both frame caches, both
+#: window reads
+SETTINGS = [(1, 1, 1, 0, 0), (2, 4, 8, 1, 1), (1, 16, 16, 1, 0), (2, 16, 32, 0, 1),
+            (2, 8, 8, 1, 0), (1, 16, 16, 1, 1)]
 VARIANTS = ["dataflow", "fused"]
 
 
 def _params(setting, variant="dataflow") -> dict:
-    cu, unroll, banks, fp = setting
+    cu, unroll, banks, fp, gather = setting
     return {"TRACK_CU": cu, "TRACK_UNROLL": unroll, "TRACK_BANKS": banks,
-            "TRACK_FIXED_POINT": fp, "TRACK_VARIANT": variant}
+            "TRACK_FIXED_POINT": fp, "TRACK_GATHER": gather, "TRACK_VARIANT": variant}
 
 
 def _upload(runtime, pipe: TrackingPipeline, xyzd, iv) -> LevelKeypoints:
@@ -59,14 +61,14 @@ def _check_against_reference(res: TrackResult, flags, pipe, camera, frame, keypo
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
-@pytest.mark.parametrize("setting", SETTINGS, ids=lambda s: "cu%d-u%d-b%d-fp%d" % s)
+@pytest.mark.parametrize("setting", SETTINGS, ids=lambda s: "cu%d-u%d-b%d-fp%d-g%d" % s)
 def test_pipeline_matches_reference(runtime, camera, frame, keypoints, setting, variant):
     R, t = small_motion()
     pipe, res, flags = _run(runtime, _params(setting, variant), camera, frame, keypoints, R, t)
     _check_against_reference(res, flags, pipe, camera, frame, keypoints, R, t, variant)
 
 
-@pytest.mark.parametrize("setting", SETTINGS, ids=lambda s: "cu%d-u%d-b%d-fp%d" % s)
+@pytest.mark.parametrize("setting", SETTINGS, ids=lambda s: "cu%d-u%d-b%d-fp%d-g%d" % s)
 def test_dataflow_and_fused_are_bit_identical(runtime, camera, frame, keypoints, setting):
     R, t = small_motion()
     df, res_df, flags_df = _run(runtime, _params(setting, "dataflow"), camera, frame, keypoints,
@@ -84,7 +86,7 @@ def test_results_do_not_depend_on_compute_units(runtime, camera, frame, keypoint
     R, t = small_motion()
     results = {}
     for cu in (1, 2):
-        pipe, res, flags = _run(runtime, _params((cu, 16, 16, 1), variant), camera, frame,
+        pipe, res, flags = _run(runtime, _params((cu, 16, 16, 1, 0), variant), camera, frame,
                                 keypoints, R, t)
         results[cu] = (pipe, res, flags)
     assert_exact(results[2][2], results[1][2], "flags, 2 vs 1 compute units")
@@ -100,7 +102,7 @@ def test_results_do_not_depend_on_compute_units(runtime, camera, frame, keypoint
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_evaluating_twice_gives_identical_results(runtime, camera, frame, keypoints, variant):
     R, t = small_motion()
-    pipe = TrackingPipeline(runtime, _params((2, 16, 32, 1), variant))
+    pipe = TrackingPipeline(runtime, _params((2, 16, 32, 1, 0), variant))
     kps = _upload(runtime, pipe, *keypoints)
     fb = frame_buffer(runtime, frame_pixels(frame, True))
     first = pipe.evaluate(kps, fb, camera, R, t)
@@ -114,7 +116,7 @@ def test_evaluating_twice_gives_identical_results(runtime, camera, frame, keypoi
 def test_changing_only_the_pose_rebinds_it(runtime, camera, frame, keypoints, variant):
     """Pose A, then B, then A again on one pipeline: B matches the reference and a fresh
     pipeline bit for bit, and the second A repeats the first."""
-    params = _params((2, 16, 32, 1), variant)
+    params = _params((2, 16, 32, 1, 0), variant)
     pose_a = small_motion()
     pose_b = (so3_exp([-0.02, 0.01, 0.03]).astype(np.float32),
               np.array([-0.04, 0.02, -0.05], np.float32))
@@ -136,7 +138,7 @@ def test_a_second_keypoint_set_of_another_size_works(runtime, camera, frame, key
                                                      variant):
     """A larger set (the FIFOs and flags grow) and then a smaller one, on one pipeline."""
     R, t = small_motion()
-    pipe = TrackingPipeline(runtime, _params((2, 8, 8, 1), variant))
+    pipe = TrackingPipeline(runtime, _params((2, 8, 8, 1, 0), variant))
     fb = frame_buffer(runtime, frame_pixels(frame, True))
     larger = make_keypoints(camera, frame, 5000, seed=12)
     smaller = (keypoints[0][:700], keypoints[1][:700])
@@ -149,7 +151,7 @@ def test_a_second_keypoint_set_of_another_size_works(runtime, camera, frame, key
 
 
 def test_keypoints_laid_out_for_other_settings_are_rejected(runtime, camera, frame, keypoints):
-    pipe = TrackingPipeline(runtime, _params((2, 16, 32, 1)))
+    pipe = TrackingPipeline(runtime, _params((2, 16, 32, 1, 0)))
     kps = LevelKeypoints.upload(runtime.context, 1, *keypoints, np.arange(len(keypoints[0])),
                                 1, 16)
     with pytest.raises(ValueError, match="compute-unit/unroll"):
