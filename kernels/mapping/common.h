@@ -190,17 +190,21 @@ static inline void map_gather_lanes(__global const map_cache_t *restrict img, co
 #define MAP_GATHER_WINDOW(n, img, width, ix, iy, p00, p01, p10, p11)                             \
     {                                                                                            \
         const VTYPEN(int, n) map_g_o = (iy) * (width) + (ix);                                    \
-        __global const map_cache_t *restrict map_g_r0 = (img);                                   \
-        __global const map_cache_t *restrict map_g_r1 = (img) + (width);                         \
-        p00 = MAP_GATHER_VEC(n, MAP_G_R0A, map_g_o);                                             \
-        p01 = MAP_GATHER_VEC(n, MAP_G_R0B, map_g_o);                                             \
-        p10 = MAP_GATHER_VEC(n, MAP_G_R1A, map_g_o);                                             \
-        p11 = MAP_GATHER_VEC(n, MAP_G_R1B, map_g_o);                                             \
+        __global const map_cache_t *restrict map_g_00 = (img);                                   \
+        __global const map_cache_t *restrict map_g_01 = (img) + 1;                               \
+        __global const map_cache_t *restrict map_g_10 = (img) + (width);                         \
+        __global const map_cache_t *restrict map_g_11 = (img) + (width) + 1;                     \
+        p00 = MAP_GATHER_VEC(n, MAP_G_00, map_g_o);                                              \
+        p01 = MAP_GATHER_VEC(n, MAP_G_01, map_g_o);                                              \
+        p10 = MAP_GATHER_VEC(n, MAP_G_10, map_g_o);                                              \
+        p11 = MAP_GATHER_VEC(n, MAP_G_11, map_g_o);                                              \
     }
-#define MAP_G_R0A(i) map_g_r0[(i)]
-#define MAP_G_R0B(i) map_g_r0[(i) + 1]
-#define MAP_G_R1A(i) map_g_r1[(i)]
-#define MAP_G_R1B(i) map_g_r1[(i) + 1]
+/* one base pointer per corner, so that the lane's offset is the whole index (the +1 of a corner
+ * folds into the load's address instead of an add and a sign extension per lane) */
+#define MAP_G_00(i) map_g_00[(i)]
+#define MAP_G_01(i) map_g_01[(i)]
+#define MAP_G_10(i) map_g_10[(i)]
+#define MAP_G_11(i) map_g_11[(i)]
 #endif
 
 static inline float map_interp_cache(__global const map_cache_t *restrict img, const int width,

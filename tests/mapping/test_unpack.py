@@ -55,7 +55,7 @@ def _run_unpack(runtime, pair, records, unroll, cu):
 
 @pytest.mark.parametrize("records_kind", ["mapped", "extreme"])
 @pytest.mark.parametrize("cu", [1, 2])
-@pytest.mark.parametrize("unroll", [1, 8, 16])
+@pytest.mark.parametrize("unroll", [1, 4, 8, 16])
 def test_unpack_matches_reference_per_compute_unit(runtime, pair, state, unroll, cu, records_kind):
     records = state if records_kind == "mapped" else extreme_records(state.shape)
     got, rows = _run_unpack(runtime, pair, records, unroll, cu)
