@@ -110,6 +110,33 @@ static inline void map_pack_block(const map_px p, const size_t i0, const int x0,
     MAP_PACK_WORDS(3);
     MAP_PACK_WORDS(4);
     MAP_PACK_WORDS(5);
+#elif MAP_UNROLL == 8 && defined(__ENDIAN_LITTLE__)
+    /* the same with 8 lanes: the six fields as three 16-word pairs, interleaved into the 48
+     * words of the 8 records by two register shuffles per 16 words, written as three 16-word
+     * vectors (a lane loop writing the records field by field costs a fifth of the pack stage's
+     * time on AMD Zen 3) */
+    const uint16 fa = (uint16)(as_uint8(f_valid | ((f_bl & 0xff) << 8) | (f_validity << 16) |
+                                        (f_op << 24)),
+                               as_uint8(p.h.next_stereo));
+    const uint16 fb = (uint16)(as_uint8(p.h.idepth), as_uint8(p.h.var));
+    const uint16 fc = (uint16)(as_uint8(p.h.sidepth), as_uint8(p.h.svar));
+    __global uint *words = (__global uint *)(records_out + i0);
+/* word w = 16 k + j of the block is field w % 6 of lane w / 6; field f of lane l is lane
+ * 8 (f % 2) + l of fa (f < 2), fb (f < 4) or fc */
+#define MAP_PACK8_W(j, k) (16 * (k) + (j))
+#define MAP_PACK8_AB(j, k, q)                                                                    \
+    (MAP_PACK8_W(j, k) % 6 < 2 ? 8 * (MAP_PACK8_W(j, k) % 6) + MAP_PACK8_W(j, k) / 6             \
+     : (MAP_PACK8_W(j, k) % 6 < 4 ? 16 + 8 * (MAP_PACK8_W(j, k) % 6 - 2) + MAP_PACK8_W(j, k) / 6 \
+                                  : -1))
+#define MAP_PACK8_C(j, k, q)                                                                     \
+    (MAP_PACK8_W(j, k) % 6 < 4 ? (j) : 16 + 8 * (MAP_PACK8_W(j, k) % 6 - 4) + MAP_PACK8_W(j, k) / 6)
+#define MAP_PACK8_WORDS(k)                                                                       \
+    VSTOREN(16, VSHUFFLE2_16(VSHUFFLE2_16(fa, fb, LSD_LANES16(MAP_PACK8_AB, k, 0)), fc,          \
+                             LSD_LANES16(MAP_PACK8_C, k, 0)),                                    \
+            words + 16 * (k))
+    MAP_PACK8_WORDS(0);
+    MAP_PACK8_WORDS(1);
+    MAP_PACK8_WORDS(2);
 #else
     /* one lane at a time */
     int valid_l[LSD_VEC], bl_l[LSD_VEC], validity_l[LSD_VEC], op_l[LSD_VEC];

@@ -58,7 +58,7 @@ def _buffer(runtime, host: np.ndarray) -> cl.Buffer:
 
 
 @pytest.mark.parametrize("cu", [1, 2])
-@pytest.mark.parametrize("unroll", [1, 8, 16])
+@pytest.mark.parametrize("unroll", [1, 4, 8, 16])
 def test_pack_matches_reference(runtime, pair, px, unroll, cu):
     u = update_for(pair)
     band = bands(H, cu)
