@@ -105,11 +105,13 @@ static inline void map_check_emit(__local map_check_state *s, const int row, con
 
     /* maxgrad: 3x3 fmax chain over mag, rows outside 1 .. h-2 counting as 0 */
     vfloat m = (vfloat)0.0f;
+    UNROLL_LOOP(3)
     for (int dy = -1; dy <= 1; ++dy) {
         const int yy = row + dy;
         const vint row_out = ((vint)yy < 1) | ((vint)yy > (vint)(h - 2));
         __local const float *mr =
             s->mag[(yy + MAP_CHECK_MROWS) % MAP_CHECK_MROWS] + MAP_CHECK_PAD + x0;
+        UNROLL_LOOP(3)
         for (int dx = -1; dx <= 1; ++dx)
             m = VMAXF(m, VSEL(VLOAD(mr + dx), (vfloat)0.0f, row_out)); /* m is never NaN */
     }
