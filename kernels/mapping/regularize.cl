@@ -161,6 +161,7 @@ static inline void map_reg_emit(__local const map_reg_state *st, const int row, 
     vint n_not = (vint)0;
     UNROLL_LOOP(5)
     for (int dx = -2; dx <= 2; ++dx) {
+        UNROLL_LOOP(5)
         for (int dy = -2; dy <= 2; ++dy) {
             const int i = rows[dy + 2] + dx;
             const vfloat s_validity = VLOAD(st->wvalidity + i);
