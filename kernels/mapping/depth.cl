@@ -58,33 +58,30 @@ static inline void map_depth_block(const map_epl e, const map_match *m, const in
         o->steps = (vint)0;
         return;
     }
-    /* the matches as lanes */
-    float a_best[LSD_VEC], a_second[LSD_VEC], a_pre[LSD_VEC], a_post[LSD_VEC];
-    float a_dpre[LSD_VEC], a_dpost[LSD_VEC], a_bx[LSD_VEC], a_by[LSD_VEC];
-    int a_ib[LSD_VEC], a_is[LSD_VEC], a_n[LSD_VEC];
-    VLANE_LOOP(l) {
-        a_best[l] = m[l].err_best;
-        a_second[l] = m[l].err_second;
-        a_pre[l] = m[l].err_pre;
-        a_post[l] = m[l].err_post;
-        a_dpre[l] = m[l].diff_pre;
-        a_dpost[l] = m[l].diff_post;
-        a_bx[l] = m[l].bx;
-        a_by[l] = m[l].by;
-        a_ib[l] = m[l].i_best;
-        a_is[l] = m[l].i_second;
-        a_n[l] = m[l].n;
-    }
+    /* the matches as lanes: each field a vector literal of the lanes' values (no private array
+     * filled lane by lane and reloaded whole, which fails store-to-load forwarding) */
+#define MAP_DEPTH_LANES(t, field) ((t)(VLANES_OF(LSD_VEC, MAP_DEPTH_##field, VIOTA)))
+#define MAP_DEPTH_err_best(l) m[(l)].err_best
+#define MAP_DEPTH_err_second(l) m[(l)].err_second
+#define MAP_DEPTH_err_pre(l) m[(l)].err_pre
+#define MAP_DEPTH_err_post(l) m[(l)].err_post
+#define MAP_DEPTH_diff_pre(l) m[(l)].diff_pre
+#define MAP_DEPTH_diff_post(l) m[(l)].diff_post
+#define MAP_DEPTH_bx(l) m[(l)].bx
+#define MAP_DEPTH_by(l) m[(l)].by
+#define MAP_DEPTH_i_best(l) m[(l)].i_best
+#define MAP_DEPTH_i_second(l) m[(l)].i_second
+#define MAP_DEPTH_n(l) m[(l)].n
     const vint scan = e.code == MAP_CODE_SCAN;
-    const vfloat err_second = VLOAD(a_second);
-    const vfloat err_pre = VLOAD(a_pre);
-    const vfloat err_post = VLOAD(a_post);
-    const vfloat diff_pre = VLOAD(a_dpre);
-    const vfloat diff_post = VLOAD(a_dpost);
-    const vint di = VLOAD(a_ib) - VLOAD(a_is);
-    vfloat E = VLOAD(a_best);
-    vfloat bx = VLOAD(a_bx);
-    vfloat by = VLOAD(a_by);
+    const vfloat err_second = MAP_DEPTH_LANES(vfloat, err_second);
+    const vfloat err_pre = MAP_DEPTH_LANES(vfloat, err_pre);
+    const vfloat err_post = MAP_DEPTH_LANES(vfloat, err_post);
+    const vfloat diff_pre = MAP_DEPTH_LANES(vfloat, diff_pre);
+    const vfloat diff_post = MAP_DEPTH_LANES(vfloat, diff_post);
+    const vint di = MAP_DEPTH_LANES(vint, i_best) - MAP_DEPTH_LANES(vint, i_second);
+    vfloat E = MAP_DEPTH_LANES(vfloat, err_best);
+    vfloat bx = MAP_DEPTH_LANES(vfloat, bx);
+    vfloat by = MAP_DEPTH_LANES(vfloat, by);
 
     /* 1, 2: the error too large, or an ambiguous non-adjacent second best */
     const vint not_found = E > 4.0f * LSD_MAX_ERROR_STEREO;
@@ -157,7 +154,7 @@ static inline void map_depth_block(const map_epl e, const map_match *m, const in
     o->rho = VSEL((vfloat)0.0f, rho, ok);
     o->var_obs = VSEL((vfloat)0.0f, var_obs, ok);
     o->epl_length = e.epl_length;
-    o->steps = VSEL((vint)0, VLOAD(a_n), scan);
+    o->steps = VSEL((vint)0, MAP_DEPTH_LANES(vint, n), scan);
 }
 
 #ifndef LSD_FUNCTIONS_ONLY
