@@ -237,7 +237,9 @@ def test_rot_to_quat_inverts_quat_to_rot_with_nonnegative_w(case):
 def test_quat_to_rot_inverts_rot_to_quat(case):
     for w in rotation_vectors(case):
         R = so3_exp(w)
-        assert np.abs(quat_to_rot(rot_to_quat(R)) - R).max() < 1e-15
+        # a square root, a division and sums of products, each rounded: a few ulps of entries
+        # near 1 (1.1e-15 measured on AMD Zen 3, under 1e-15 on the Xeon, same seeds)
+        assert np.abs(quat_to_rot(rot_to_quat(R)) - R).max() < 4e-15
 
 
 @by_case
