@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +41,7 @@ def bench_tracking(args, rt, params: dict) -> dict:
     from .system import DepthSourceSystem
     from .tracker import ReferenceEvaluator, SE3Tracker
 
+    variants = parse_compare(list(getattr(args, "compare", None) or []), mapping_params)
     n = args.frames + 1
     path = args.sequence if args.sequence is not None else default_bench_sequence(n)
     seq = open_sequence(path, calib=args.calib, camera=args.camera, max_frames=args.max_frames or n)
@@ -132,6 +134,118 @@ def _replay_updates(rt, pipe, capture: list, repeats: int) -> list[float]:
     return [float(np.median(t)) for t in times]
 
 
+@dataclass
+class Variant:
+    """One side of ``lsdflow bench --what mapping --compare``."""
+
+    label: str
+    params: dict               #: the bench's mapping parameters with this variant's overrides
+    kernel_dir: Path | None    #: another kernel tree (None: this checkout's kernels/)
+
+
+def parse_compare(items: list[str], base: dict) -> list[Variant]:
+    """``LABEL=[NAME=VALUE,...][@KERNEL_DIR]`` strings -> variants; raises ParamError / InputError.
+
+    Every variant starts from ``base`` (the bench's mapping parameters: tuning file and
+    ``--map-param``). The captured updates hold the caches in the bench's format, so
+    MAP_FIXED_POINT must stay as it is. KERNEL_DIR is a tree laid out like ``kernels/``, e.g. a
+    ``git worktree`` of another commit's ``kernels``.
+    """
+    from .errors import InputError, ParamError
+    from .mapping.params import MAPPING_PARAMS
+    from .params import parse_overrides
+
+    out: list[Variant] = []
+    for item in items:
+        label, eq, rest = item.partition("=")
+        label = label.strip()
+        if not eq or not label:
+            raise ParamError(f"--compare expects LABEL=[NAME=VALUE,...][@KERNEL_DIR], got {item!r}")
+        if any(v.label == label for v in out):
+            raise ParamError(f"--compare: the label {label!r} is used twice")
+        overrides, at, kdir = rest.partition("@")
+        names = [x for x in (t.strip() for t in overrides.split(",")) if x]
+        values = dict(base)
+        values.update(parse_overrides(names, MAPPING_PARAMS, f"--compare {label}"))
+        values = MAPPING_PARAMS.resolve(values, source=f"--compare {label}")
+        if int(values["MAP_FIXED_POINT"]) != int(base["MAP_FIXED_POINT"]):
+            raise ParamError(f"--compare {label}: MAP_FIXED_POINT must stay "
+                             f"{base['MAP_FIXED_POINT']} (the captured caches are in that format)")
+        kernel_dir = None
+        if at:
+            kernel_dir = Path(kdir.strip()).expanduser()
+            need = kernel_dir / ("mapping/fused.cl" if values["MAP_VARIANT"] == "fused"
+                                 else "mapping/pipeline.cl")
+            if not need.is_file():
+                raise InputError(f"--compare {label}: {need} is missing (KERNEL_DIR must be laid out "
+                                 "like kernels/)")
+        out.append(Variant(label, values, kernel_dir))
+    return out
+
+
+def compare_mapping(rt, camera, capture: list, variants: list[Variant], repeats: int) -> list[dict]:
+    """Every captured update run on every variant, interleaved: each update's inputs are uploaded
+    once per pass and run by all variants in turn, the order reversed every other pass, so that
+    the machine's drift (tens of percent within seconds here) falls on all variants alike. Per
+    variant: the sum over the updates of each update's minimum, the per-update minima and the
+    median and maximum of the per-update medians, and whether records, tracking depth and every
+    statistic are byte for byte those of the first variant."""
+    import pyopencl as cl
+
+    from .mapping.pipeline import MappingPipeline
+
+    pipes = [MappingPipeline(rt, camera, v.params, v.kernel_dir) for v in variants]
+    ctx, q, mf = rt.context, rt.queue, cl.mem_flags
+    times = [[[] for _ in capture] for _ in variants]
+    differs: list[int | None] = [None for _ in variants]
+    first_out: dict[int, tuple] = {}
+    bufs: dict[str, cl.Buffer] = {}
+
+    def upload(name: str, a: np.ndarray) -> cl.Buffer:
+        a = np.ascontiguousarray(a)
+        if name not in bufs or bufs[name].size != a.nbytes:
+            bufs[name] = cl.Buffer(ctx, mf.READ_WRITE, a.nbytes)
+        cl.enqueue_copy(q, bufs[name], a)
+        return bufs[name]
+
+    for r in range(repeats):
+        order = list(range(len(variants)))
+        if r % 2:
+            order.reverse()
+        for k, (rec, kfi, kfc, refc, flags, u) in enumerate(capture):
+            args = (upload("records", rec), upload("records_out", rec), upload("kf_image", kfi),
+                    upload("kf_cache", kfc), upload("ref_cache", refc),
+                    None if flags is None else upload("flags", np.ascontiguousarray(flags, np.uint8)),
+                    u)
+            for i in order:
+                res = pipes[i].update(*args)
+                times[i][k].append(res.ms)
+                if r == 0:
+                    d, var = pipes[i].read_depth()
+                    got = (pipes[i].read_records(args[1]).tobytes(), d.tobytes(), var.tobytes(),
+                           res.stats.tobytes(), res.fstats.tobytes())
+                    if i == 0:
+                        first_out[k] = got
+                    elif got != first_out.get(k, got) and differs[i] is None:
+                        differs[i] = k
+    out = []
+    for i, v in enumerate(variants):
+        mins = [min(t) for t in times[i]]
+        meds = [float(np.median(t)) for t in times[i]]
+        out.append({
+            "label": v.label,
+            "params": v.params,
+            "kernels": str(v.kernel_dir) if v.kernel_dir is not None else None,
+            "ms_sum_of_min": float(np.sum(mins)),
+            "ms_median_of_medians": float(np.median(meds)) if meds else None,
+            "ms_max_of_medians": float(np.max(meds)) if meds else None,
+            "ms_per_update_min": [round(m, 3) for m in mins],
+            "identical_to_first": differs[i] is None,
+            "first_differing_update": differs[i],
+        })
+    return out
+
+
 def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict:
     """Time keyframe updates of the mapping core on a sequence mapped with ground-truth poses.
 
@@ -141,6 +255,7 @@ def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict
     more times on its very inputs and ``map_ms_*`` are percentiles over the updates of each
     update's median (``map_ms_single_pass_*``: the timed pass alone). The first
     ``reference_frames`` updates are repeated with the NumPy reference on the very same inputs.
+    With ``--compare`` the captured updates are also run on each variant (:func:`compare_mapping`).
     """
     from .cli import _groundtruth_matrices
     from .datasets import open_sequence
@@ -148,6 +263,7 @@ def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict
     from .reference.mapping import update as reference_update
     from .slam import MonocularSystem
 
+    variants = parse_compare(list(getattr(args, "compare", None) or []), mapping_params)
     n = args.frames + 1
     path = args.sequence if args.sequence is not None else default_bench_sequence(n)
     seq = open_sequence(path, calib=args.calib, camera=args.camera, max_frames=args.max_frames or n)
@@ -175,6 +291,7 @@ def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict
         reference_update(rec, kfi, kfc, refc, flags, u, system.depth.pipe.band)
         ref_ms.append((time.perf_counter() - t0) * 1e3)
     cam = seq.camera
+    compared = compare_mapping(rt, cam, system.depth.capture, variants, repeats) if variants else None
     return {
         "what": "mapping",
         "device": rt.name,
@@ -201,4 +318,5 @@ def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict
         "keyframe_change_ms_median": _percentiles([m.ms for m in system.map_records if m.kind == "keyframe"]).get("median"),
         "params": mapping_params,
         "max_steps": codes.MAX_STEPS,
+        **({"compare": compared} if compared is not None else {}),
     }

@@ -88,6 +88,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=_at_least_one, default=5, metavar="R",
                    help="mapping: run each timed update R times on its inputs and report "
                         "percentiles of the per-update medians (default 5; 1: the single pass)")
+    p.add_argument("--compare", action="append", default=[], metavar="LABEL=[NAME=VALUE,...][@DIR]",
+                   help="mapping: also run the captured updates on this variant of the mapping "
+                        "parameters (and of the kernel tree DIR, laid out like kernels/), "
+                        "interleaved with the other variants; repeatable, the first is the "
+                        "baseline, e.g. --compare base= --compare g1=MAP_GATHER=1")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     _add_sequence_args(p)
     _add_device_args(p)
@@ -262,7 +267,11 @@ def cmd_synth(args) -> int:
 
 def cmd_bench(args) -> int:
     from .bench import bench_mapping, bench_tracking
+    from .errors import ParamError
     from .opencl import default_runtime
+
+    if args.compare and args.what != "mapping":
+        raise ParamError("--compare is for --what mapping")
 
     rt = default_runtime(args.device, args.what)
     if args.what == "tracking":
@@ -272,8 +281,19 @@ def cmd_bench(args) -> int:
     if args.json:
         print(json.dumps(result))
     else:
+        compared = result.pop("compare", None)
         for k, v in result.items():
             print(f"{k:24s} {v}")
+        if compared:
+            base = compared[0]["ms_sum_of_min"]
+            print(f"compare ({args.repeats} interleaved passes; sum over the updates of each one's "
+                  "minimum, median and max of the per-update medians):")
+            for c in compared:
+                same = "identical" if c["identical_to_first"] else \
+                    f"DIFFERS from {compared[0]['label']} (update {c['first_differing_update']})"
+                print(f"  {c['label']:12s} {c['ms_sum_of_min']:9.1f} ms "
+                      f"{100 * (c['ms_sum_of_min'] / base - 1):+6.1f} %  median "
+                      f"{c['ms_median_of_medians']:6.2f}  max {c['ms_max_of_medians']:6.2f}  {same}")
     return 0
 
 

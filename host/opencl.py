@@ -144,18 +144,23 @@ class Runtime:
     def name(self) -> str:
         return describe(self.device)
 
-    def program(self, source_file: str, defines: Mapping[str, object] | None = None) -> cl.Program:
-        """Build ``kernels/<source_file>`` with ``-D`` options from ``defines`` (cached)."""
+    def program(self, source_file: str, defines: Mapping[str, object] | None = None,
+                kernel_dir: Path | None = None) -> cl.Program:
+        """Build ``kernels/<source_file>`` with ``-D`` options from ``defines`` (cached).
+
+        ``kernel_dir``: another kernel tree laid out as ``kernels/`` (an A/B comparison of kernel
+        versions, ``lsdflow bench --compare``); its headers are found there too."""
         defines = dict(defines or {})
-        key = (source_file, tuple(sorted(defines.items())))
+        root = Path(kernel_dir) if kernel_dir is not None else KERNEL_DIR
+        key = (source_file, tuple(sorted(defines.items())), str(root))
         prg = self._programs.get(key)
         if prg is not None:
             return prg
-        path = KERNEL_DIR / source_file
+        path = root / source_file
         if not path.is_file():
             raise FileNotFoundError(f"kernel source {path} is missing (is the checkout complete?)")
         source = path.read_text()
-        options = [f"-I{KERNEL_DIR}", "-w"] + [_format_define(k, v) for k, v in sorted(defines.items())]
+        options = [f"-I{root}", "-w"] + [_format_define(k, v) for k, v in sorted(defines.items())]
         try:
             prg = cl.Program(self.context, source).build(options=options)
         except cl.RuntimeError as exc:  # build failure: keep the compiler log, name the file

@@ -225,6 +225,71 @@ def test_bench_mapping_json_prints_one_object_with_the_timing_keys(seq, capfd):
     assert result["input_size"] == f"{W}x{H}" and result["max_steps"] == codes.MAX_STEPS
 
 
+def _bench_compare(seq, capfd, *variants: str) -> list[dict]:
+    argv = ["bench", "--what", "mapping", str(seq), "--frames", "3", "--reference-frames", "0",
+            "--repeats", "2", "--json"]
+    for v in variants:
+        argv += ["--compare", v]
+    assert main(argv) == 0
+    result = json.loads(capfd.readouterr().out.strip())
+    return result["compare"]
+
+
+def test_bench_compare_runs_every_variant_and_finds_them_identical(seq, capfd):
+    """Parameters that must not change the result (MAP_CU, MAP_GATHER, the variant) and a kernel
+    tree given as a directory: every variant is timed on every captured update and reported
+    byte-for-byte identical to the first."""
+    from host import KERNEL_DIR
+
+    got = _bench_compare(seq, capfd, "base=MAP_VARIANT=fused", "cu1=MAP_CU=1,MAP_VARIANT=fused",
+                         "gather=MAP_GATHER=1,MAP_VARIANT=fused", f"tree=MAP_VARIANT=fused@{KERNEL_DIR}")
+    assert [c["label"] for c in got] == ["base", "cu1", "gather", "tree"]
+    for c in got:
+        assert len(c["ms_per_update_min"]) == 3 and all(t > 0 for t in c["ms_per_update_min"])
+        assert c["ms_sum_of_min"] == pytest.approx(sum(c["ms_per_update_min"]), abs=0.01)
+        assert c["identical_to_first"], c["label"]
+    assert got[1]["params"]["MAP_CU"] == 1 and got[2]["params"]["MAP_GATHER"] == 1
+    assert got[3]["kernels"] == str(KERNEL_DIR) and got[0]["kernels"] is None
+
+
+def test_bench_compare_reports_a_kernel_tree_whose_results_differ(seq, capfd, tmp_path):
+    """The identity check is not vacuous: a tree whose hole filling is switched off differs."""
+    from host import KERNEL_DIR
+
+    tree = tmp_path / "kernels"
+    shutil.copytree(KERNEL_DIR, tree)
+    fill = tree / "mapping" / "fill.cl"
+    text = fill.read_text()
+    assert "if (!u.fill ||" in text
+    fill.write_text(text.replace("if (!u.fill ||", "if (1 ||"))
+    got = _bench_compare(seq, capfd, "base=MAP_VARIANT=fused", f"nofill=MAP_VARIANT=fused@{tree}")
+    assert got[0]["identical_to_first"]
+    assert not got[1]["identical_to_first"] and got[1]["first_differing_update"] is not None
+
+
+@pytest.mark.parametrize("spec, needles", [
+    ("nolabel", ["--compare expects LABEL="]),
+    ("=MAP_CU=1", ["--compare expects LABEL="]),
+    ("a=MAP_CU=9", ["--compare a", "MAP_CU", "1, 2, 3"]),
+    ("a=MAP_BOGUS=1", ["--compare a", "unknown mapping parameter 'MAP_BOGUS'"]),
+    ("a=MAP_FIXED_POINT=1", ["--compare a", "MAP_FIXED_POINT must stay 0"]),
+    ("a=@/nonexistent/kernels", ["--compare a", "/nonexistent/kernels/mapping/", "laid out like kernels/"]),
+])
+def test_bench_compare_bad_variant_is_a_clean_error_before_any_work(seq, capfd, spec, needles):
+    rc = main(["bench", "--what", "mapping", str(seq), "--frames", "3", "--compare", spec])
+    assert_clean_error(rc, capfd, None, *needles)
+
+
+def test_bench_compare_twice_the_same_label_is_refused(seq, capfd):
+    rc = main(["bench", "--what", "mapping", str(seq), "--compare", "a=", "--compare", "a=MAP_CU=1"])
+    assert_clean_error(rc, capfd, None, "label 'a' is used twice")
+
+
+def test_bench_compare_is_for_mapping_only(seq, capfd):
+    rc = main(["bench", "--what", "tracking", str(seq), "--compare", "a="])
+    assert_clean_error(rc, capfd, None, "--compare is for --what mapping")
+
+
 def test_params_prints_the_mapping_table(capfd):
     assert main(["params", "--what", "mapping"]) == 0
     out = capfd.readouterr().out

@@ -102,7 +102,8 @@ class MapUpdateResult:
 class MappingPipeline:
     """Build once per image size, then ``update`` per reference frame (see module docstring)."""
 
-    def __init__(self, runtime: Runtime, camera, params: Mapping[str, Any] | None = None):
+    def __init__(self, runtime: Runtime, camera, params: Mapping[str, Any] | None = None,
+                 kernel_dir=None):
         self.rt = runtime
         self.params = MAPPING_PARAMS.resolve(params or {})
         p = self.params
@@ -136,7 +137,7 @@ class MappingPipeline:
         self.fstats = cl.Buffer(ctx, MF.READ_WRITE, self._fstats_host.nbytes)
         self._no_flags = cl.Buffer(ctx, MF.READ_ONLY, max(1, (self.width // 2) * (self.height // 2)))
         if self.variant == "dataflow":
-            self.program = runtime.program("mapping/pipeline.cl", defines)
+            self.program = runtime.program("mapping/pipeline.cl", defines, kernel_dir)
             self.graph = mapping_graph(self.compute_units, self.unroll, self.fast_unroll, self.fixed_point)
             slow = {}
             for ch, d in _SLOW_DEPTH.items():
@@ -155,7 +156,7 @@ class MappingPipeline:
         else:
             from .fused import MapFused
 
-            self.program = runtime.program("mapping/fused.cl", defines)
+            self.program = runtime.program("mapping/fused.cl", defines, kernel_dir)
             self.graph = None
             self.fused = MapFused(self.program)
         self._bound: tuple | None = None
