@@ -41,7 +41,6 @@ def bench_tracking(args, rt, params: dict) -> dict:
     from .system import DepthSourceSystem
     from .tracker import ReferenceEvaluator, SE3Tracker
 
-    variants = parse_compare(list(getattr(args, "compare", None) or []), mapping_params)
     n = args.frames + 1
     path = args.sequence if args.sequence is not None else default_bench_sequence(n)
     seq = open_sequence(path, calib=args.calib, camera=args.camera, max_frames=args.max_frames or n)
