@@ -98,6 +98,33 @@ def bench_tracking(args, rt, params: dict) -> dict:
     return result
 
 
+class _CapturedInputs:
+    """Device buffers for the inputs of captured updates (``DepthMap.capture``), reused from one
+    update to the next: ``args(captured)`` uploads one update's inputs and returns the arguments
+    of ``MappingPipeline.update``."""
+
+    def __init__(self, rt) -> None:
+        self.rt = rt
+        self.bufs: dict = {}
+
+    def _upload(self, name: str, a: np.ndarray):
+        import pyopencl as cl
+
+        a = np.ascontiguousarray(a)
+        if name not in self.bufs or self.bufs[name].size != a.nbytes:
+            self.bufs[name] = cl.Buffer(self.rt.context, cl.mem_flags.READ_WRITE, a.nbytes)
+        cl.enqueue_copy(self.rt.queue, self.bufs[name], a)
+        return self.bufs[name]
+
+    def args(self, captured: tuple) -> tuple:
+        rec, kfi, kfc, refc, flags, u = captured
+        return (self._upload("records", rec), self._upload("records_out", rec),
+                self._upload("kf_image", kfi), self._upload("kf_cache", kfc),
+                self._upload("ref_cache", refc),
+                None if flags is None else self._upload("flags", np.ascontiguousarray(flags, np.uint8)),
+                u)
+
+
 def _replay_updates(rt, pipe, capture: list, repeats: int) -> list[float]:
     """Each captured update run ``repeats`` more times on its very inputs: the median time of each.
 
@@ -109,26 +136,14 @@ def _replay_updates(rt, pipe, capture: list, repeats: int) -> list[float]:
     """
     import pyopencl as cl
 
-    ctx, q, mf = rt.context, rt.queue, cl.mem_flags
-    bufs: dict[str, cl.Buffer] = {}
-
-    def upload(name: str, a: np.ndarray) -> cl.Buffer:
-        a = np.ascontiguousarray(a)
-        if name not in bufs or bufs[name].size != a.nbytes:
-            bufs[name] = cl.Buffer(ctx, mf.READ_WRITE, a.nbytes)
-        cl.enqueue_copy(q, bufs[name], a)
-        return bufs[name]
-
+    q = rt.queue
+    inputs = _CapturedInputs(rt)
     heat = np.empty((pipe.height, pipe.width), np.int32)
     cl.enqueue_copy(q, heat, pipe.heat, is_blocking=True)  # the run's heat map stays as it was
     times: list[list[float]] = [[] for _ in capture]
     for _ in range(repeats):
-        for k, (rec, kfi, kfc, refc, flags, u) in enumerate(capture):
-            args = (upload("records", rec), upload("records_out", rec), upload("kf_image", kfi),
-                    upload("kf_cache", kfc), upload("ref_cache", refc),
-                    None if flags is None else upload("flags", np.ascontiguousarray(flags, np.uint8)),
-                    u)
-            times[k].append(pipe.update(*args).ms)
+        for k, captured in enumerate(capture):
+            times[k].append(pipe.update(*inputs.args(captured)).ms)
     cl.enqueue_copy(q, pipe.heat, heat, is_blocking=True)
     return [float(np.median(t)) for t in times]
 
@@ -189,33 +204,19 @@ def compare_mapping(rt, camera, capture: list, variants: list[Variant], repeats:
     variant: the sum over the updates of each update's minimum, the per-update minima and the
     median and maximum of the per-update medians, and whether records, tracking depth and every
     statistic are byte for byte those of the first variant."""
-    import pyopencl as cl
-
     from .mapping.pipeline import MappingPipeline
 
     pipes = [MappingPipeline(rt, camera, v.params, v.kernel_dir) for v in variants]
-    ctx, q, mf = rt.context, rt.queue, cl.mem_flags
+    inputs = _CapturedInputs(rt)
     times = [[[] for _ in capture] for _ in variants]
     differs: list[int | None] = [None for _ in variants]
     first_out: dict[int, tuple] = {}
-    bufs: dict[str, cl.Buffer] = {}
-
-    def upload(name: str, a: np.ndarray) -> cl.Buffer:
-        a = np.ascontiguousarray(a)
-        if name not in bufs or bufs[name].size != a.nbytes:
-            bufs[name] = cl.Buffer(ctx, mf.READ_WRITE, a.nbytes)
-        cl.enqueue_copy(q, bufs[name], a)
-        return bufs[name]
-
     for r in range(repeats):
         order = list(range(len(variants)))
         if r % 2:
             order.reverse()
-        for k, (rec, kfi, kfc, refc, flags, u) in enumerate(capture):
-            args = (upload("records", rec), upload("records_out", rec), upload("kf_image", kfi),
-                    upload("kf_cache", kfc), upload("ref_cache", refc),
-                    None if flags is None else upload("flags", np.ascontiguousarray(flags, np.uint8)),
-                    u)
+        for k, captured in enumerate(capture):
+            args = inputs.args(captured)
             for i in order:
                 res = pipes[i].update(*args)
                 times[i][k].append(res.ms)
