@@ -198,8 +198,8 @@ def parse_compare(items: list[str], base: dict) -> list[Variant]:
 
 
 def compare_mapping(rt, camera, capture: list, variants: list[Variant], repeats: int) -> list[dict]:
-    """Every captured update run on every variant, interleaved: each update's inputs are uploaded
-    once per pass and run by all variants in turn, the order reversed every other pass, so that
+    """Every captured update run on every variant, interleaved: each update is run by all variants
+    in turn (its inputs uploaded afresh for each), the order reversed every other pass, so that
     the machine's drift (tens of percent within seconds here) falls on all variants alike. Per
     variant: the sum over the updates of each update's minimum, the per-update minima and the
     median and maximum of the per-update medians, and whether records, tracking depth and every
@@ -216,8 +216,8 @@ def compare_mapping(rt, camera, capture: list, variants: list[Variant], repeats:
         if r % 2:
             order.reverse()
         for k, captured in enumerate(capture):
-            args = inputs.args(captured)
             for i in order:
+                args = inputs.args(captured)  # afresh: records_out must not hold another's output
                 res = pipes[i].update(*args)
                 times[i][k].append(res.ms)
                 if r == 0:
