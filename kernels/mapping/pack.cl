@@ -113,8 +113,8 @@ static inline void map_pack_block(const map_px p, const size_t i0, const int x0,
 #elif MAP_UNROLL == 8 && defined(__ENDIAN_LITTLE__)
     /* the same with 8 lanes: the six fields as three 16-word pairs, interleaved into the 48
      * words of the 8 records by two register shuffles per 16 words, written as three 16-word
-     * vectors (a lane loop writing the records field by field costs a fifth of the pack stage's
-     * time on AMD Zen 3) */
+     * vectors (the lane loop below, writing the records field by field, was about 5 % of the
+     * fused kernel on AMD Zen 3 by perf; this form: -3 % per update) */
     const uint16 fa = (uint16)(as_uint8(f_valid | ((f_bl & 0xff) << 8) | (f_validity << 16) |
                                         (f_op << 24)),
                                as_uint8(p.h.next_stereo));

@@ -59,7 +59,7 @@ static inline void track_interp_block(__global const track_pixel *restrict frame
     /* each of the 16 vectors a vector literal of its lanes' pixel loads: no private array, whose
      * reload as a vector fails store-to-load forwarding after the lane loop above wrote it one
      * pixel at a time (measured on AMD Zen 3, AVX2: the hottest instructions of the tracking
-     * core; this form: -22 % per frame) */
+     * core; this form: -25 to -30 % per frame) */
     const vint origin = (VCONVERT(int, y0f) - 1) * width + (VCONVERT(int, x0f) - 1);
     UNROLL_LOOP(4)
     for (int r = 0; r < 4; ++r) {
