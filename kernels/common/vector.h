@@ -155,17 +155,20 @@ static inline int lsd_any16(const char16 c)
 
 #define VLANE_LOOP(l) for (int l = 0; l < LSD_VEC; ++l)
 
-/* VLANES_OF(n, F, o): F(lane) for each lane of the n-lane vector o, as a comma-separated list:
- * (F(o.s0), F(o.s1), ..) for n > 1, F(o) for n == 1. Used inside a vector literal it builds a
- * vector lane by lane from loads without a private array, whose whole-vector reload after a lane
- * loop filled it a few lanes at a time would fail store-to-load forwarding (MAP_GATHER 1,
- * TRACK_GATHER 1). */
-#define LSD_LANES_OF_1(F, o) F(o)
-#define LSD_LANES_OF_2(F, o) F((o).s0), F((o).s1)
-#define LSD_LANES_OF_4(F, o) F((o).s0), F((o).s1), F((o).s2), F((o).s3)
-#define LSD_LANES_OF_8(F, o) LSD_LANES_OF_4(F, (o).lo), LSD_LANES_OF_4(F, (o).hi)
-#define LSD_LANES_OF_16(F, o) LSD_LANES_OF_8(F, (o).lo), LSD_LANES_OF_8(F, (o).hi)
-#define VLANES_OF(n, F, o) LSD_CAT(LSD_LANES_OF_, n)(F, o)
+/* VLANES_OF(n, F, a, o): F(a, lane) for each lane of the n-lane vector o, as a comma-separated
+ * list: (F(a, o.s0), F(a, o.s1), ..) for n > 1, F(a, o) for n == 1. Inside a vector literal it
+ * builds a vector lane by lane without a private array, whose whole-vector reload after a lane
+ * loop filled it a few lanes at a time would fail store-to-load forwarding (measured on AMD
+ * Zen 3). VGATHERN(n, t, p, o): the n-lane vector of t whose lane l is p[o_l], built so
+ * (MAP_GATHER 1, TRACK_GATHER 1, the 8-lane unpack and check). */
+#define LSD_LANES_OF_1(F, a, o) F(a, o)
+#define LSD_LANES_OF_2(F, a, o) F(a, (o).s0), F(a, (o).s1)
+#define LSD_LANES_OF_4(F, a, o) F(a, (o).s0), F(a, (o).s1), F(a, (o).s2), F(a, (o).s3)
+#define LSD_LANES_OF_8(F, a, o) LSD_LANES_OF_4(F, a, (o).lo), LSD_LANES_OF_4(F, a, (o).hi)
+#define LSD_LANES_OF_16(F, a, o) LSD_LANES_OF_8(F, a, (o).lo), LSD_LANES_OF_8(F, a, (o).hi)
+#define VLANES_OF(n, F, a, o) LSD_CAT(LSD_LANES_OF_, n)(F, a, o)
+#define LSD_ELEMENT_AT(p, i) (p)[(i)]
+#define VGATHERN(n, t, p, o) ((VTYPEN(t, n))(VLANES_OF(n, LSD_ELEMENT_AT, (p), o)))
 
 /* VSTREAM16(v, p): store a 16-lane vector to global memory that is written once and not read
  * again soon (a pipeline's output stream), bypassing the caches where the compiler can

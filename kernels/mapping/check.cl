@@ -141,9 +141,8 @@ static inline void map_check_emit(__local map_check_state *s, const int row, con
 #if LSD_VEC == 16
         const uchar8 f8 = VLOADN(8, fr); /* lanes 2k, 2k + 1 share entry k */
         tfv = VCONVERT(int, VSHUFFLE2_16(f8, f8, 0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7));
-#else /* a vector literal of the lanes' entries (no array reloaded whole) */
-#define MAP_CHECK_TF(l) (int)fr[((x0 + (l)) >> 1) - (x0 >> 1)]
-        tfv = (vint)(VLANES_OF(LSD_VEC, MAP_CHECK_TF, VIOTA));
+#else /* lane l reads entry l >> 1 (x0 is even with 2+ lanes), as a vector literal */
+        tfv = VCONVERT(int, VGATHERN(LSD_VEC, uchar, fr, VIOTA >> 1));
 #endif
     }
     const vint valid = hy.valid != 0;

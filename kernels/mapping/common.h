@@ -184,27 +184,18 @@ static inline void map_gather_lanes(__global const map_cache_t *restrict img, co
  * which LLVM therefore gives scalar loads (AMD Zen 3, AVX2): there the lane loop above writes its
  * arrays 4 lanes at a time and the 8-lane reload fails store-to-load forwarding (measured with
  * perf on PoCL 3.0: the hottest instruction of the fast part; this form: -7 % per update with
- * MAP_UNROLL 8). With fast gathers, the loop is the better form: this one makes 4 n loads and
- * lane inserts. */
-#define MAP_GATHER_VEC(n, F, o) ((VTYPEN(MAP_CACHE_T, n))(VLANES_OF(n, F, o)))
+ * MAP_UNROLL 8). Where the loop becomes hardware gathers (the Xeon the default tuning was
+ * measured on) this form, 4 n loads and lane inserts, was not measured: the loop stays default. */
+/* One base pointer per corner, so that the lane's offset is the whole index (the +1 of a corner
+ * folds into the load's address instead of an add and a sign extension per lane). */
 #define MAP_GATHER_WINDOW(n, img, width, ix, iy, p00, p01, p10, p11)                             \
     {                                                                                            \
         const VTYPEN(int, n) map_g_o = (iy) * (width) + (ix);                                    \
-        __global const map_cache_t *restrict map_g_00 = (img);                                   \
-        __global const map_cache_t *restrict map_g_01 = (img) + 1;                               \
-        __global const map_cache_t *restrict map_g_10 = (img) + (width);                         \
-        __global const map_cache_t *restrict map_g_11 = (img) + (width) + 1;                     \
-        p00 = MAP_GATHER_VEC(n, MAP_G_00, map_g_o);                                              \
-        p01 = MAP_GATHER_VEC(n, MAP_G_01, map_g_o);                                              \
-        p10 = MAP_GATHER_VEC(n, MAP_G_10, map_g_o);                                              \
-        p11 = MAP_GATHER_VEC(n, MAP_G_11, map_g_o);                                              \
+        p00 = VGATHERN(n, MAP_CACHE_T, (img), map_g_o);                                          \
+        p01 = VGATHERN(n, MAP_CACHE_T, (img) + 1, map_g_o);                                      \
+        p10 = VGATHERN(n, MAP_CACHE_T, (img) + (width), map_g_o);                                \
+        p11 = VGATHERN(n, MAP_CACHE_T, (img) + (width) + 1, map_g_o);                            \
     }
-/* one base pointer per corner, so that the lane's offset is the whole index (the +1 of a corner
- * folds into the load's address instead of an add and a sign extension per lane) */
-#define MAP_G_00(i) map_g_00[(i)]
-#define MAP_G_01(i) map_g_01[(i)]
-#define MAP_G_10(i) map_g_10[(i)]
-#define MAP_G_11(i) map_g_11[(i)]
 #endif
 
 static inline float map_interp_cache(__global const map_cache_t *restrict img, const int width,

@@ -60,18 +60,8 @@ static inline void map_depth_block(const map_epl e, const map_match *m, const in
     }
     /* the matches as lanes: each field a vector literal of the lanes' values (no private array
      * filled lane by lane and reloaded whole, which fails store-to-load forwarding) */
-#define MAP_DEPTH_LANES(t, field) ((t)(VLANES_OF(LSD_VEC, MAP_DEPTH_##field, VIOTA)))
-#define MAP_DEPTH_err_best(l) m[(l)].err_best
-#define MAP_DEPTH_err_second(l) m[(l)].err_second
-#define MAP_DEPTH_err_pre(l) m[(l)].err_pre
-#define MAP_DEPTH_err_post(l) m[(l)].err_post
-#define MAP_DEPTH_diff_pre(l) m[(l)].diff_pre
-#define MAP_DEPTH_diff_post(l) m[(l)].diff_post
-#define MAP_DEPTH_bx(l) m[(l)].bx
-#define MAP_DEPTH_by(l) m[(l)].by
-#define MAP_DEPTH_i_best(l) m[(l)].i_best
-#define MAP_DEPTH_i_second(l) m[(l)].i_second
-#define MAP_DEPTH_n(l) m[(l)].n
+#define MAP_DEPTH_FIELD(field, l) m[(l)].field
+#define MAP_DEPTH_LANES(t, field) ((t)(VLANES_OF(LSD_VEC, MAP_DEPTH_FIELD, field, VIOTA)))
     const vint scan = e.code == MAP_CODE_SCAN;
     const vfloat err_second = MAP_DEPTH_LANES(vfloat, err_second);
     const vfloat err_pre = MAP_DEPTH_LANES(vfloat, err_pre);

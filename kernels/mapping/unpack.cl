@@ -58,28 +58,22 @@ static inline void map_unpack_block(__global const map_record *restrict rec,
  * which the compiler reads as whole vectors and shuffles; no private arrays (a lane loop that
  * fills them and the vector reloads fail store-to-load forwarding: measured on AMD Zen 3 with
  * MAP_UNROLL 8, one of the hottest spots of the fused kernel). */
-#define MAP_UNPACK_W0(i) words[(i)]
-#define MAP_UNPACK_W1(i) words[(i) + 1]
-#define MAP_UNPACK_W2(i) words[(i) + 2]
-#define MAP_UNPACK_W3(i) words[(i) + 3]
-#define MAP_UNPACK_W4(i) words[(i) + 4]
-#define MAP_UNPACK_W5(i) words[(i) + 5]
-#define MAP_UNPACK_FIELD(F) ((vuint)(VLANES_OF(LSD_VEC, F, VIOTA * 6)))
+#define MAP_UNPACK_FIELD(f) VGATHERN(LSD_VEC, uint, words + (f), VIOTA * 6)
 #define MAP_UNPACK_AS(t, x) LSD_CAT(LSD_CAT(as_, t), LSD_VSUF(LSD_VEC))(x)
 static inline void map_unpack_block(__global const map_record *restrict rec,
                                     __global const float *restrict img, map_unpacked *out)
 {
     __global const uint *words = (__global const uint *)rec;
-    const vint head = MAP_UNPACK_AS(int, MAP_UNPACK_FIELD(MAP_UNPACK_W0)); /* valid, blacklisted, .. */
+    const vint head = MAP_UNPACK_AS(int, MAP_UNPACK_FIELD(0)); /* valid, blacklisted, .. */
     out->h.valid = head & 0xff;
     out->h.blacklisted = (head << 16) >> 24; /* byte 1, sign-extended (char) */
     out->h.validity = (head >> 16) & 0xff;
     out->h.opcode = (head >> 24) & 0xff;
-    out->h.next_stereo = MAP_UNPACK_AS(float, MAP_UNPACK_FIELD(MAP_UNPACK_W1));
-    out->h.idepth = MAP_UNPACK_AS(float, MAP_UNPACK_FIELD(MAP_UNPACK_W2));
-    out->h.var = MAP_UNPACK_AS(float, MAP_UNPACK_FIELD(MAP_UNPACK_W3));
-    out->h.sidepth = MAP_UNPACK_AS(float, MAP_UNPACK_FIELD(MAP_UNPACK_W4));
-    out->h.svar = MAP_UNPACK_AS(float, MAP_UNPACK_FIELD(MAP_UNPACK_W5));
+    out->h.next_stereo = MAP_UNPACK_AS(float, MAP_UNPACK_FIELD(1));
+    out->h.idepth = MAP_UNPACK_AS(float, MAP_UNPACK_FIELD(2));
+    out->h.var = MAP_UNPACK_AS(float, MAP_UNPACK_FIELD(3));
+    out->h.sidepth = MAP_UNPACK_AS(float, MAP_UNPACK_FIELD(4));
+    out->h.svar = MAP_UNPACK_AS(float, MAP_UNPACK_FIELD(5));
     out->intensity = VLOAD(img);
 }
 #else

@@ -64,12 +64,8 @@ static inline void track_interp_block(__global const track_pixel *restrict frame
     UNROLL_LOOP(4)
     for (int r = 0; r < 4; ++r) {
         UNROLL_LOOP(4)
-        for (int c = 0; c < 4; ++c) {
-            __global const track_pixel *restrict at = frame + (r * width + c);
-#define TRACK_AT(i) at[(i)]
-            win[r][c] = (vpixel)(VLANES_OF(LSD_VEC, TRACK_AT, origin));
-#undef TRACK_AT
-        }
+        for (int c = 0; c < 4; ++c)
+            win[r][c] = VGATHERN(LSD_VEC, TRACK_PIXEL_T, frame + (r * width + c), origin);
     }
 #endif
 #if TRACK_FIXED_POINT
