@@ -1,8 +1,7 @@
-"""lsdflow host: pyramids, keyframes, the LM loop and the pose graph around the OpenCL dataflow cores."""
+"""lsdflow (the host, ``host/`` in the repository): pyramids, keyframes, the LM loop and the pose graph around the OpenCL dataflow cores."""
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 # NumPy's OpenBLAS keeps worker threads spinning after every call (the LM loop solves a 6x6
 # system per iteration); on a small machine they steal the cores the OpenCL kernels run on
@@ -13,7 +12,5 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 __version__ = "0.1.0"
 
-#: Repository root (kernels/, tuning/, datasets/ live beside host/).
-REPO_ROOT = Path(__file__).resolve().parent.parent
-KERNEL_DIR = REPO_ROOT / "kernels"
-TUNING_DIR = REPO_ROOT / "tuning"
+# The kernel sources and tuning files are package data: lsdflow.resources.kernel_dir() and
+# tuning_dir() find them wherever the package is installed.

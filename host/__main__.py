@@ -1,4 +1,4 @@
-"""``python -m host`` is the ``lsdflow`` command."""
+"""``python -m lsdflow`` is the ``lsdflow`` command."""
 import sys
 
 from .cli import main

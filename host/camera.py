@@ -42,8 +42,8 @@ from typing import Union
 import cv2
 import numpy as np
 
-from host.errors import CalibrationError, InputError
-from host.io import write_text
+from lsdflow.errors import CalibrationError, InputError
+from lsdflow.io import write_text
 
 #: Output mode: ``"crop"``, ``"full"``, ``"none"`` or explicit relative intrinsics (e1, e2, e3, e4).
 OutputMode = Union[str, tuple[float, float, float, float]]

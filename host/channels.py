@@ -8,7 +8,7 @@ hardware depth). From that :class:`ChannelGraph`
 * allocates, for the emulated backend (``kernels/common/channels.h``), one FIFO buffer per channel
   (``compute_units x capacity`` elements) and ONE status buffer of counters for the whole
   pipeline, and hands each stage the four kernel arguments of each of its channels;
-* after a run, reads the counters and raises :class:`~host.errors.ChannelError` when a producer
+* after a run, reads the counters and raises :class:`~lsdflow.errors.ChannelError` when a producer
   wrote more than the capacity (the kernel dropped the excess instead of corrupting memory), when
   a consumer read more than was written (on hardware: a deadlock), or when elements were left
   unread (on hardware they would poison the next run).

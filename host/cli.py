@@ -1,4 +1,4 @@
-"""The ``lsdflow`` command line (also ``python -m host``).
+"""The ``lsdflow`` command line (also ``python -m lsdflow``).
 
 Commands: ``run``, ``demo``, ``synth``, ``bench``, ``devices``, ``params``. Errors the user can
 fix (missing or malformed input, unknown device, bad parameter) print one line
@@ -118,12 +118,12 @@ def _resolve_params(table, tuning, overrides, device_name: str, option: str = "-
 
     The tuning file is ``tuning`` if given, else the project file in tuning/ for this table's
     pipeline whose device matches the device in use (none: the table defaults)."""
-    from . import TUNING_DIR
     from .params import find_tuning, load_tuning, parse_overrides
+    from .resources import tuning_dir
 
     values = table.defaults()
-    if tuning is None and TUNING_DIR.is_dir():
-        tuning = find_tuning(table, TUNING_DIR, device_name)
+    if tuning is None:
+        tuning = find_tuning(table, tuning_dir(), device_name)
     if tuning is not None:
         values = load_tuning(tuning, table)
     values.update(parse_overrides(overrides, table, option))

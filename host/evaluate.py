@@ -35,8 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from host.errors import InputError, ParamError
-from host.io import write_text
+from lsdflow.errors import InputError, ParamError
+from lsdflow.io import write_text
 
 ALIGN_MODES = ("se3", "sim3", "none")
 DELTA_UNITS = ("frames", "seconds")

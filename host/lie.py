@@ -35,7 +35,7 @@ Errors
 ------
 Wrong shapes, non-finite values, non-positive scales, reflections and similar misuse raise
 ``ValueError`` with a message naming the argument. These are programming errors, not user input,
-so they are not :mod:`host.errors` classes; code that reads poses from files wraps them.
+so they are not :mod:`lsdflow.errors` classes; code that reads poses from files wraps them.
 """
 from __future__ import annotations
 

@@ -34,8 +34,8 @@ os.environ.setdefault("POCL_DEVICES", "pthread basic")
 
 import pyopencl as cl  # noqa: E402
 
-from . import KERNEL_DIR
 from .errors import DeviceError
+from .resources import kernel_dir as _kernel_dir
 
 
 @dataclass(frozen=True)
@@ -151,14 +151,14 @@ class Runtime:
         ``kernel_dir``: another kernel tree laid out as ``kernels/`` (an A/B comparison of kernel
         versions, ``lsdflow bench --compare``); its headers are found there too."""
         defines = dict(defines or {})
-        root = Path(kernel_dir) if kernel_dir is not None else KERNEL_DIR
+        root = Path(kernel_dir) if kernel_dir is not None else _kernel_dir()
         key = (source_file, tuple(sorted(defines.items())), str(root))
         prg = self._programs.get(key)
         if prg is not None:
             return prg
         path = root / source_file
         if not path.is_file():
-            raise FileNotFoundError(f"kernel source {path} is missing (is the checkout complete?)")
+            raise FileNotFoundError(f"kernel source {path} is missing (is the installation complete?)")
         source = path.read_text()
         options = [f"-I{root}", "-w"] + [_format_define(k, v) for k, v in sorted(defines.items())]
         try:
@@ -170,18 +170,18 @@ class Runtime:
 
 
 def kernel_path(source_file: str) -> Path:
-    return KERNEL_DIR / source_file
+    return _kernel_dir() / source_file
 
 
 def default_runtime(device_spec: str | None = None, pipeline: str = "tracking") -> Runtime:
     """A Runtime on ``device_spec``, else on the device the project's tuning files for
     ``pipeline`` ("tracking" or "mapping") name as the default (see the module docstring)."""
-    from . import TUNING_DIR
+    from .resources import tuning_dir
     from .params import tuning_files
 
     if pipeline == "mapping":
         from .mapping.params import MAPPING_PARAMS as table
     else:
         from .tracking.params import TRACKING_PARAMS as table
-    prefer = tuple(dev for _, dev in tuning_files(table, TUNING_DIR)) if TUNING_DIR.is_dir() else ()
+    prefer = tuple(dev for _, dev in tuning_files(table, tuning_dir()))
     return Runtime(device_spec, prefer)

@@ -1,7 +1,7 @@
 """Result plots drawn with OpenCV only (no matplotlib): trajectory top views and per-frame curves.
 
 What this module is for: quick-look PNGs next to a run's results (``trajectory.png``,
-``tracking_ms.png``, ...), written atomically with :func:`host.io.write_image`.
+``tracking_ms.png``, ...), written atomically with :func:`lsdflow.io.write_image`.
 
 Conventions
 -----------
@@ -26,7 +26,7 @@ from typing import Mapping, Sequence
 import cv2
 import numpy as np
 
-from host.io import write_image
+from lsdflow.io import write_image
 
 DEFAULT_SIZE = (900, 700)
 

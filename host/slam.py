@@ -117,7 +117,7 @@ class MonocularSystem:
         self.keyframe: KeyframeState | None = None
         self.reference = None
         self.finished: list[FinishedKeyframe] = []
-        self.records = []          #: FrameRecord per frame (host.system.FrameRecord)
+        self.records = []          #: FrameRecord per frame (lsdflow.system.FrameRecord)
         self.map_records: list[MapRecord] = []
         self._gt = groundtruth     #: (N, 4, 4) camera-to-world per frame (world = first camera)
         self._last_frame_to_kf = SE3()

@@ -53,8 +53,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from host.errors import InputError
-from host.io import write_image, write_text
+from lsdflow.errors import InputError
+from lsdflow.io import write_image, write_text
 
 #: Valid ``motion`` names for :func:`trajectory` and :func:`render_sequence`.
 MOTIONS: tuple[str, ...] = ("xyz", "circle", "forward", "rotate", "static")

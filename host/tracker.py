@@ -2,7 +2,7 @@
 
 The host keeps the control; every residual evaluation is one pass of the tracking core
 (:class:`DeviceEvaluator`) or of its NumPy reference (:class:`ReferenceEvaluator`, used by the
-benchmark's reference timing and by tests). Both return a :class:`~host.tracking.pipeline.TrackResult`
+benchmark's reference timing and by tests). Both return a :class:`~lsdflow.tracking.pipeline.TrackResult`
 holding the error and the normal equations at the evaluated pose, so an accepted step's
 evaluation already carries the system for the next iteration (the thesis's core "pre-computes
 the linear system in case it is required in the next step").

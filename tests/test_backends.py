@@ -14,7 +14,7 @@ Conventions the discovery relies on (no edits needed when a pipeline is added):
 
 * every ``kernels/**/*.cl`` is a complete program (fragments meant only for inclusion are ``.h``);
 * the pipeline of ``kernels/<p>/...`` is ``<p>``; when ``host/<p>/params.py`` holds a
-  :class:`~host.params.ParamTable`, each program is parsed with the table's defaults and, one
+  :class:`~lsdflow.params.ParamTable`, each program is parsed with the table's defaults and, one
   parameter at a time, with the smallest and the largest allowed value of every define
   (combinations the table itself rejects are left out). The xilinx backend requires one compute
   unit in the source (Vitis replicates them at link time), so there every ``*_CU`` define is 1.
@@ -24,7 +24,7 @@ Skips cleanly when libclang is not importable.
 """
 from __future__ import annotations
 
-import importlib
+import importlib.util
 import re
 from collections import Counter
 from dataclasses import dataclass
@@ -32,12 +32,13 @@ from pathlib import Path
 
 import pytest
 
-from host import KERNEL_DIR, REPO_ROOT
-from host.errors import ParamError
-from host.opencl import _format_define
-from host.params import ParamTable
+from lsdflow.resources import kernel_dir
+from lsdflow.errors import ParamError
+from lsdflow.opencl import _format_define
+from lsdflow.params import ParamTable
 
 VENDOR_DIR = Path(__file__).resolve().parent / "vendor"
+KERNEL_DIR = kernel_dir()
 BASE_ARGS = ["-x", "cl", "-cl-std=CL2.0", "-cl-no-stdinc"]
 FOR_SERIALIZATION = 0x10  #: CXTranslationUnit_ForSerialization (not named in clang.cindex)
 
@@ -80,9 +81,9 @@ def kernel_programs() -> list[str]:
 def param_table(program: str) -> ParamTable | None:
     """The ParamTable of the program's pipeline (host/<pipeline>/params.py), if there is one."""
     parts = program.split("/")
-    if len(parts) < 2 or not (REPO_ROOT / "host" / parts[0] / "params.py").is_file():
+    if len(parts) < 2 or importlib.util.find_spec(f"lsdflow.{parts[0]}.params") is None:
         return None
-    module = importlib.import_module(f"host.{parts[0]}.params")
+    module = importlib.import_module(f"lsdflow.{parts[0]}.params")
     tables = [v for v in vars(module).values() if isinstance(v, ParamTable)]
     named = [t for t in tables if t.pipeline == parts[0]]
     return (named or tables or [None])[0]
@@ -401,7 +402,7 @@ def test_no_kernel_file_but_the_channel_layer_names_a_vendor():
         for lineno, line in enumerate(code.splitlines(), 1):
             for pattern in VENDOR_NAMES:
                 for m in re.finditer(pattern, line):
-                    found.append(f"{path.relative_to(REPO_ROOT)}:{lineno}: {m.group(0)}")
+                    found.append(f"{path.relative_to(KERNEL_DIR.parent)}:{lineno}: {m.group(0)}")
     assert not found, "vendor names outside kernels/common/channels.h:\n" + "\n".join(found)
 
 

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from host.camera import (
+from lsdflow.camera import (
     Camera,
     Undistorter,
     check_pyramid_size,
@@ -16,7 +16,7 @@ from host.camera import (
     preset,
     write_calibration,
 )
-from host.errors import CalibrationError, InputError
+from lsdflow.errors import CalibrationError, InputError
 
 FOV_EXAMPLE = "0.527334 0.827306 0.473568 0.499436 0.928161\n752 480\n{mode}\n640 480\n"
 TUM1_K = (517.3, 516.5, 318.6, 255.3)

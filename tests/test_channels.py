@@ -2,7 +2,7 @@
 
 The stages are the test-only kernels of tests/kernels/channel_probe.cl, built with the options
 ``Runtime.program`` uses (``-I kernels -w``) plus ``-DLSD_CU``; they run through
-:class:`host.stage.StageLauncher` and :class:`host.channels.Fifos` as a pipeline's would. Compute
+:class:`lsdflow.stage.StageLauncher` and :class:`lsdflow.channels.Fifos` as a pipeline's would. Compute
 unit c of ``probe_produce`` writes ``base + 1000 c + i``, so every element names its partition.
 
 The last tests check the tracking pipeline's channel graph (host/tracking/pipeline.py) against
@@ -17,17 +17,17 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from host import KERNEL_DIR
-from host.channels import HOST, Channel, ChannelGraph, Fifos
-from host.errors import ChannelError, DeviceError
-from host.opencl import Runtime
-from host.stage import StageLauncher
-from host.tracking.pipeline import CHANNELS, stage_graph, tracking_graph
-from host.tracking.accumulate import TrackAccumulate
-from host.tracking.interp import TrackInterp
-from host.tracking.project import TrackProject
-from host.tracking.read import TrackRead
-from host.tracking.residual import TrackResidual
+from lsdflow import KERNEL_DIR
+from lsdflow.channels import HOST, Channel, ChannelGraph, Fifos
+from lsdflow.errors import ChannelError, DeviceError
+from lsdflow.opencl import Runtime
+from lsdflow.stage import StageLauncher
+from lsdflow.tracking.pipeline import CHANNELS, stage_graph, tracking_graph
+from lsdflow.tracking.accumulate import TrackAccumulate
+from lsdflow.tracking.interp import TrackInterp
+from lsdflow.tracking.project import TrackProject
+from lsdflow.tracking.read import TrackRead
+from lsdflow.tracking.residual import TrackResidual
 
 PROBE_SOURCE = Path(__file__).resolve().parent / "kernels" / "channel_probe.cl"
 BASE = 7  #: the producer's first value

@@ -6,10 +6,10 @@ and leaves nothing in the ``--out`` folder (it does not exist afterwards, or is 
 holds only what was there before). Output is captured at the file-descriptor level (``capfd``),
 so warnings printed by native libraries (OpenCV, PoCL) would count as extra lines too.
 
-Good input: ``synth``, ``devices``, ``params``, ``python -m host --help``, ``run`` on a rendered
+Good input: ``synth``, ``devices``, ``params``, ``python -m lsdflow --help``, ``run`` on a rendered
 640x480 sequence (with an ATE bound) and ``bench --json``.
 
-Sequences are rendered once per session with host.synth: 3 frames at 160x128 (the base of the
+Sequences are rendered once per session with lsdflow.synth: 3 frames at 160x128 (the base of the
 broken folders) and 12 frames at 640x480 (the synthetic textures are sized for 640x480).
 """
 from __future__ import annotations
@@ -25,11 +25,11 @@ import cv2
 import numpy as np
 import pytest
 
-from host import plots
-from host.camera import Camera, write_calibration
-from host.cli import main
-from host.datasets import open_sequence
-from host.synth import render_sequence
+from lsdflow import plots
+from lsdflow.camera import Camera, write_calibration
+from lsdflow.cli import main
+from lsdflow.datasets import open_sequence
+from lsdflow.synth import render_sequence
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -285,10 +285,9 @@ def test_params_prints_the_table(capfd):
         assert f"`{name}`" in out
 
 
-def test_python_m_host_help():
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(REPO_ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
-    proc = subprocess.run([sys.executable, "-m", "host", "--help"], cwd=REPO_ROOT, env=env,
+def test_python_m_lsdflow_help(tmp_path):
+    # from a folder outside the checkout: the installed package, not the repository's host/
+    proc = subprocess.run([sys.executable, "-m", "lsdflow", "--help"], cwd=tmp_path,
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith("usage: lsdflow")

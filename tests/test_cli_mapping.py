@@ -22,10 +22,10 @@ import cv2
 import numpy as np
 import pytest
 
-from host.cli import main
-from host.mapping import codes
-from host.mapping.params import MAPPING_PARAMS
-from host.synth import render_sequence
+from lsdflow.cli import main
+from lsdflow.mapping import codes
+from lsdflow.mapping.params import MAPPING_PARAMS
+from lsdflow.synth import render_sequence
 
 from test_cli import assert_clean_error  # tests/ is on sys.path (pytest rootdir import mode)
 
@@ -239,7 +239,9 @@ def test_bench_compare_runs_every_variant_and_finds_them_identical(seq, capfd):
     """Parameters that must not change the result (MAP_CU, MAP_GATHER, the variant) and a kernel
     tree given as a directory: every variant is timed on every captured update and reported
     byte-for-byte identical to the first."""
-    from host import KERNEL_DIR
+    from lsdflow.resources import kernel_dir
+
+    KERNEL_DIR = kernel_dir()
 
     got = _bench_compare(seq, capfd, "base=MAP_VARIANT=fused", "cu1=MAP_CU=1,MAP_VARIANT=fused",
                          "gather=MAP_GATHER=1,MAP_VARIANT=fused", f"tree=MAP_VARIANT=fused@{KERNEL_DIR}")
@@ -254,7 +256,9 @@ def test_bench_compare_runs_every_variant_and_finds_them_identical(seq, capfd):
 
 def test_bench_compare_reports_a_kernel_tree_whose_results_differ(seq, capfd, tmp_path):
     """The identity check is not vacuous: a tree whose hole filling is switched off differs."""
-    from host import KERNEL_DIR
+    from lsdflow.resources import kernel_dir
+
+    KERNEL_DIR = kernel_dir()
 
     tree = tmp_path / "kernels"
     shutil.copytree(KERNEL_DIR, tree)

@@ -11,7 +11,7 @@ import re
 import numpy as np
 import pytest
 
-from host import KERNEL_DIR, constants
+from lsdflow import KERNEL_DIR, constants
 
 HEADER = KERNEL_DIR / "common" / "lsd_constants.h"
 _DEFINE = re.compile(r"^#define LSD_(\w+)[ \t]+(\S+)", re.MULTILINE)
@@ -41,9 +41,9 @@ def test_header_defines_the_tracking_constants():
 @pytest.mark.parametrize("name", sorted(_header_constants()))
 def test_kernel_constant_equals_host_constant(name):
     value = _header_constants()[name]
-    assert hasattr(constants, name), f"host.constants has no {name} (kernel has LSD_{name})"
+    assert hasattr(constants, name), f"lsdflow.constants has no {name} (kernel has LSD_{name})"
     host_value = getattr(constants, name)
-    where = f"LSD_{name} = {value!r} in {HEADER.name}, host.constants.{name} = {host_value!r}"
+    where = f"LSD_{name} = {value!r} in {HEADER.name}, lsdflow.constants.{name} = {host_value!r}"
     if isinstance(value, int):
         assert isinstance(host_value, int) and host_value == value, where
     else:

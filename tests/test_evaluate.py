@@ -15,8 +15,8 @@ import cv2
 import numpy as np
 import pytest
 
-from host.errors import InputError
-from host.evaluate import (
+from lsdflow.errors import InputError
+from lsdflow.evaluate import (
     associate,
     ate,
     evaluate_trajectory,
@@ -30,7 +30,7 @@ from host.evaluate import (
     umeyama,
     write_tum_trajectory,
 )
-from host.plots import plot_series, plot_trajectories
+from lsdflow.plots import plot_series, plot_trajectories
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

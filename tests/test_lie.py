@@ -1,4 +1,4 @@
-"""Property tests for host.lie: the SO(3) helpers, SE(3) and Sim(3).
+"""Property tests for lsdflow.lie: the SO(3) helpers, SE(3) and Sim(3).
 
 Every group property runs over fixed-seed samples (``tangent_samples``) from four regimes:
 ``tiny`` (angles and log-scales ~1e-9), ``small`` (log-uniform from 1e-12 to 0.3, so across the
@@ -14,8 +14,8 @@ from typing import Callable
 import numpy as np
 import pytest
 
-from host import lie
-from host.lie import (
+from lsdflow import lie
+from lsdflow.lie import (
     SE3,
     Sim3,
     hat,

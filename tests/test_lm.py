@@ -20,14 +20,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host import constants as C
-from host import synth
-from host.lie import SE3, so3_exp
-from host.opencl import Runtime
-from host.pyramid import FramePyramid, TrackingReference
-from host.tracker import (DeviceEvaluator, ReferenceEvaluator, SE3Tracker, TrackerSettings,
+from lsdflow import constants as C
+from lsdflow import synth
+from lsdflow.lie import SE3, so3_exp
+from lsdflow.opencl import Runtime
+from lsdflow.pyramid import FramePyramid, TrackingReference
+from lsdflow.tracker import (DeviceEvaluator, ReferenceEvaluator, SE3Tracker, TrackerSettings,
                           TrackOutcome)
-from host.tracking.pipeline import TrackingPipeline, TrackResult
+from lsdflow.tracking.pipeline import TrackingPipeline, TrackResult
 
 #: acceptance bounds of a recovered pose (see module docstring)
 MAX_TRANS_ERR_M = 1e-3

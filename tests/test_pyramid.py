@@ -8,7 +8,7 @@ What is compared
   the tracking core's blocked layout (decoded with ``from_block_layout``), their pixel indices,
   the zeroed padding slots after the last keypoint, and ``mean_idepth``.
 
-Inputs: a 640x480 synthetic render (host.synth, textured room with exact depth) and seeded random
+Inputs: a 640x480 synthetic render (lsdflow.synth, textured room with exact depth) and seeded random
 images (full-range noise, other sizes, hand-made inverse depths with invalid and zero pixels).
 
 Tolerances: none. Every kernel does the same float32 operations in the same order as its
@@ -24,12 +24,12 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from host import synth
-from host.camera import Camera
-from host.opencl import Runtime
-from host.pyramid import FramePyramid, TrackingReference
-from host.reference import pyramid as ref
-from host.tracking.pipeline import from_block_layout
+from lsdflow import synth
+from lsdflow.camera import Camera
+from lsdflow.opencl import Runtime
+from lsdflow.pyramid import FramePyramid, TrackingReference
+from lsdflow.reference import pyramid as ref
+from lsdflow.tracking.pipeline import from_block_layout
 
 LEVELS = 5
 TRACKING_LEVELS = (1, 2, 3, 4)

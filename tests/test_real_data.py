@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from host.cli import main
+from lsdflow.cli import main
 
 N_FRAMES = 37
 #: see the module docstring: measured 5.14 mm, bound ~2x

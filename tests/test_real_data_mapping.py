@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from host.cli import main
-from host.datasets import open_sequence
+from lsdflow.cli import main
+from lsdflow.datasets import open_sequence
 
 N_FRAMES = 37
 

@@ -1,11 +1,11 @@
 """System-level tests of the mapping side (host/slam.py, host/depthmap.py) on a rendered sequence.
 
-One synthetic 640x480 'xyz' sequence (host.synth.render_sequence: exact depth and poses, the
+One synthetic 640x480 'xyz' sequence (lsdflow.synth.render_sequence: exact depth and poses, the
 textures are sized for 640x480) is rendered once for the module, 40 frames. On it:
 
 * ground-truth poses (``pose_source='groundtruth'``): the first keyframe's depth, built by stereo
   alone from an empty map, converges: coverage and relative inverse-depth error
-  (host.slam.evaluate_keyframes, metric) within measured bounds, and more updates mean smaller
+  (lsdflow.slam.evaluate_keyframes, metric) within measured bounds, and more updates mean smaller
   errors and variances;
 * monocular (``pose_source='track'``): a keyframe change happens, tracking on the propagated map
   keeps going (no frame lost, sane residuals) and the Sim(3)-aligned ATE is small; a converged
@@ -23,18 +23,18 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from host.datasets import open_sequence
-from host.datasets.frame import Frame
-from host.depthmap import DepthMap, KeyframeState, TrackedFrame
-from host.errors import InputError
-from host.evaluate import evaluate_trajectory
-from host.lie import SE3, Sim3
-from host.opencl import Runtime
-from host.pyramid import FramePyramid
-from host.slam import FinishedKeyframe, MappingQueue, MonocularSystem, evaluate_keyframes
-from host.synth import render_sequence
-from host.tracker import DeviceEvaluator, SE3Tracker, TrackOutcome
-from host.tracking.pipeline import TrackingPipeline
+from lsdflow.datasets import open_sequence
+from lsdflow.datasets.frame import Frame
+from lsdflow.depthmap import DepthMap, KeyframeState, TrackedFrame
+from lsdflow.errors import InputError
+from lsdflow.evaluate import evaluate_trajectory
+from lsdflow.lie import SE3, Sim3
+from lsdflow.opencl import Runtime
+from lsdflow.pyramid import FramePyramid
+from lsdflow.slam import FinishedKeyframe, MappingQueue, MonocularSystem, evaluate_keyframes
+from lsdflow.synth import render_sequence
+from lsdflow.tracker import DeviceEvaluator, SE3Tracker, TrackOutcome
+from lsdflow.tracking.pipeline import TrackingPipeline
 
 FRAMES = 40
 #: ground-truth-pose run: frames 0..GT_FRAMES-1 on ONE keyframe (the first change of this

@@ -13,8 +13,8 @@ import cv2
 import numpy as np
 import pytest
 
-from host import synth
-from host.errors import InputError
+from lsdflow import synth
+from lsdflow.errors import InputError
 
 CAM = synth.PinholeCamera()
 

@@ -7,10 +7,10 @@ import cv2
 import numpy as np
 import pytest
 
-from host.camera import Camera, write_calibration
-from host.datasets import Frame, TumRgbdSequence, open_sequence
-from host.datasets.tum import associate
-from host.errors import CalibrationError, InputError
+from lsdflow.camera import Camera, write_calibration
+from lsdflow.datasets import Frame, TumRgbdSequence, open_sequence
+from lsdflow.datasets.tum import associate
+from lsdflow.errors import CalibrationError, InputError
 
 SMALL = Camera(64, 48, 60.0, 60.0, 31.5, 23.5)
 

@@ -3,7 +3,7 @@
 A reader is constructed from a folder (plus calibration options), validates it eagerly and then
 delivers undistorted frames lazily:
 
-* ``len(seq)``, ``seq[i] -> Frame`` (:class:`~host.datasets.frame.Frame`), iteration;
+* ``len(seq)``, ``seq[i] -> Frame`` (:class:`~lsdflow.datasets.frame.Frame`), iteration;
 * ``seq.timestamps`` (float64 seconds), ``seq.camera`` (output pinhole camera),
   ``seq.undistorter``;
 * ``seq.has_groundtruth``, ``seq.groundtruth() -> (stamps, poses (N, 7))`` and
@@ -21,10 +21,10 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from host.camera import Camera, Undistorter
-from host.datasets.frame import Frame
-from host.datasets.tum import TumRgbdSequence
-from host.errors import InputError
+from lsdflow.camera import Camera, Undistorter
+from lsdflow.datasets.frame import Frame
+from lsdflow.datasets.tum import TumRgbdSequence
+from lsdflow.errors import InputError
 
 __all__ = ["Frame", "SequenceReader", "TumRgbdSequence", "open_sequence"]
 

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from host.camera import Camera, Undistorter
-from host.errors import InputError
+from lsdflow.camera import Camera, Undistorter
+from lsdflow.errors import InputError
 
 
 @dataclass

@@ -14,7 +14,7 @@ Calibration, first found wins: an explicit calibration file (``calib``), a prese
 
 The constructor validates the lists, the first image and the calibration eagerly; frames are read
 lazily by ``__getitem__`` (grey via ``cv2.IMREAD_GRAYSCALE``, then undistorted; see
-:mod:`host.datasets.frame`).
+:mod:`lsdflow.datasets.frame`).
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from host.camera import (
+from lsdflow.camera import (
     TUM_PRESETS,
     Camera,
     Undistorter,
@@ -32,8 +32,8 @@ from host.camera import (
     load_calibration,
     preset,
 )
-from host.datasets.frame import Frame, make_frame
-from host.errors import CalibrationError, InputError
+from lsdflow.datasets.frame import Frame, make_frame
+from lsdflow.errors import CalibrationError, InputError
 
 #: Maximum colour/depth time difference for association (seconds), as TUM's associate.py.
 DEPTH_MAX_DT = 0.02

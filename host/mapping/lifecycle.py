@@ -1,6 +1,6 @@
 """The keyframe life-cycle kernels (kernels/mapping/lifecycle.cl) as one small host class.
 
-Buffers in, buffers out, on a given :class:`~host.opencl.Runtime`; every method enqueues one
+Buffers in, buffers out, on a given :class:`~lsdflow.opencl.Runtime`; every method enqueues one
 kernel on the runtime's in-order queue and returns its event (nothing is read back). Records
 are W*H ``map_record`` buffers (host/mapping/types.py MAP_RECORD), images and gradients W*H
 float32, tracking flags (W/2)*(H/2) uint8.

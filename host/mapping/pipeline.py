@@ -4,7 +4,7 @@
 regularise -> setDepth for a whole keyframe, in either variant:
 
 * ``dataflow``: the twelve stage kernels of kernels/mapping/pipeline.cl, enqueued in order on one
-  in-order queue, joined by the emulated channels of :func:`~host.mapping.graph.mapping_graph`;
+  in-order queue, joined by the emulated channels of :func:`~lsdflow.mapping.graph.mapping_graph`;
 * ``fused``: kernels/mapping/fused.cl, the same stage functions in one kernel per compute unit.
 
 Compute units are bands of image rows (host/mapping/layout.py), each with the halo rows its

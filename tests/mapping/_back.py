@@ -23,13 +23,13 @@ from typing import Mapping, Sequence
 import numpy as np
 import pyopencl as cl
 
-from host.channels import ChannelGraph
-from host.mapping import codes as K
-from host.mapping.graph import CHANNELS, stage_graph
-from host.mapping.layout import band_rows, bands, rows_of
-from host.mapping.params import MAPPING_PARAMS
-from host.mapping.types import POINT, from_blocks, records_to_hyp, to_blocks
-from host.reference.mapping.integrate import map_integrate
+from lsdflow.channels import ChannelGraph
+from lsdflow.mapping import codes as K
+from lsdflow.mapping.graph import CHANNELS, stage_graph
+from lsdflow.mapping.layout import band_rows, bands, rows_of
+from lsdflow.mapping.params import MAPPING_PARAMS
+from lsdflow.mapping.types import POINT, from_blocks, records_to_hyp, to_blocks
+from lsdflow.reference.mapping.integrate import map_integrate
 
 f32 = np.float32
 

@@ -23,14 +23,14 @@ from typing import Mapping, Sequence
 import numpy as np
 import pyopencl as cl
 
-from host.mapping.graph import stage_graph
-from host.mapping.layout import band_rows, bands
-from host.mapping.params import MAPPING_PARAMS
-from host.mapping.types import MAP_JOB, fast_dtypes
-from host.reference.mapping.fetch import map_fetch
-from host.reference.mapping.generate import map_generate
-from host.reference.mapping.lpu import map_lpu
-from host.reference.mapping.subpixel import map_interp_cache, map_subpixel
+from lsdflow.mapping.graph import stage_graph
+from lsdflow.mapping.layout import band_rows, bands
+from lsdflow.mapping.params import MAPPING_PARAMS
+from lsdflow.mapping.types import MAP_JOB, fast_dtypes
+from lsdflow.reference.mapping.fetch import map_fetch
+from lsdflow.reference.mapping.generate import map_generate
+from lsdflow.reference.mapping.lpu import map_lpu
+from lsdflow.reference.mapping.subpixel import map_interp_cache, map_subpixel
 
 f32 = np.float32
 

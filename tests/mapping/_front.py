@@ -4,7 +4,7 @@
 * :func:`cu_rows`, :func:`cu_blocks`: the rows of each compute unit at a window depth and a
   per-pixel (H, W) array cut into those rows' blocks (what the upstream stage would send).
 * :func:`run_stage`: the stage kernel with the host at both ends of its channels
-  (``host.mapping.graph.stage_graph``; FIFOs written with ``host_write``, drained with
+  (``lsdflow.mapping.graph.stage_graph``; FIFOs written with ``host_write``, drained with
   ``host_read``, counters checked with ``Fifos.check``); returns per-CU output arrays.
 * :func:`assert_fields`: field-by-field comparison of structured arrays whose failure message names
   the pixel (y, x) and both values; floats bit for bit unless a tolerance is given.
@@ -17,10 +17,10 @@ from typing import Mapping, Sequence
 import numpy as np
 import pyopencl as cl
 
-from host.mapping.graph import stage_graph
-from host.mapping.layout import band_rows, bands
-from host.mapping.params import MAPPING_PARAMS
-from host.mapping.types import from_blocks, to_blocks
+from lsdflow.mapping.graph import stage_graph
+from lsdflow.mapping.layout import band_rows, bands
+from lsdflow.mapping.params import MAPPING_PARAMS
+from lsdflow.mapping.types import from_blocks, to_blocks
 
 
 def stage_program(runtime, stage: str, unroll: int, compute_units: int, fixed_point: int = 0,

@@ -12,12 +12,12 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from host import synth
-from host.camera import Camera
-from host.lie import SE3
-from host.mapping.types import MAP_RECORD
-from host.mapping.update import make_update
-from host.reference.pyramid import gradient_magnitude, max_gradient
+from lsdflow import synth
+from lsdflow.camera import Camera
+from lsdflow.lie import SE3
+from lsdflow.mapping.types import MAP_RECORD
+from lsdflow.mapping.update import make_update
+from lsdflow.reference.pyramid import gradient_magnitude, max_gradient
 
 W, H = 320, 240
 
@@ -40,7 +40,7 @@ class StereoPair:
 
 @pytest.fixture(scope="session")
 def runtime():
-    from host.opencl import Runtime
+    from lsdflow.opencl import Runtime
 
     return Runtime()
 

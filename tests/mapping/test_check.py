@@ -18,16 +18,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.camera import Camera
-from host.mapping.check import MapCheck
-from host.mapping.codes import (ACT_CREATE, ACT_INVALIDATE, ACT_PASS, ACT_SKIP_BLACKLIST,
+from lsdflow.camera import Camera
+from lsdflow.mapping.check import MapCheck
+from lsdflow.mapping.codes import (ACT_CREATE, ACT_INVALIDATE, ACT_PASS, ACT_SKIP_BLACKLIST,
                                 ACT_SKIP_GOOD, ACT_SKIP_GRAD, ACT_SKIP_TRACKING, ACT_UPDATE)
-from host.mapping.layout import DEPTH_INPUT, DEPTH_OBSERVE, bands
-from host.mapping.types import MAP_RECORD
-from host.mapping.update import make_update
-from host.reference.mapping.check import map_check
-from host.reference.mapping.unpack import map_unpack
-from host.reference.pyramid import gradient_magnitude, max_gradient
+from lsdflow.mapping.layout import DEPTH_INPUT, DEPTH_OBSERVE, bands
+from lsdflow.mapping.types import MAP_RECORD
+from lsdflow.mapping.update import make_update
+from lsdflow.reference.mapping.check import map_check
+from lsdflow.reference.mapping.unpack import map_unpack
+from lsdflow.reference.pyramid import gradient_magnitude, max_gradient
 
 from ._front import (assert_fields, cu_blocks, cu_rows, device_buffer, pixel_namer, run_stage,
                      stage_program, unblock)

@@ -17,25 +17,25 @@ import re
 
 import pytest
 
-from host import KERNEL_DIR
-from host.errors import ParamError
-from host.mapping import codes
-from host.mapping.check import MapCheck
-from host.mapping.depth import MapDepth
-from host.mapping.epipolar import MapEpipolar
-from host.mapping.fetch import MapFetch
-from host.mapping.fill import MapFill
-from host.mapping.fused import MapFused
-from host.mapping.generate import MapGenerate
-from host.mapping.graph import CHANNELS, STAGES
-from host.mapping.integrate import MapIntegrate
-from host.mapping.lpu import MapLpu
-from host.mapping.pack import MapPack
-from host.mapping.params import MAPPING_PARAMS
+from lsdflow import KERNEL_DIR
+from lsdflow.errors import ParamError
+from lsdflow.mapping import codes
+from lsdflow.mapping.check import MapCheck
+from lsdflow.mapping.depth import MapDepth
+from lsdflow.mapping.epipolar import MapEpipolar
+from lsdflow.mapping.fetch import MapFetch
+from lsdflow.mapping.fill import MapFill
+from lsdflow.mapping.fused import MapFused
+from lsdflow.mapping.generate import MapGenerate
+from lsdflow.mapping.graph import CHANNELS, STAGES
+from lsdflow.mapping.integrate import MapIntegrate
+from lsdflow.mapping.lpu import MapLpu
+from lsdflow.mapping.pack import MapPack
+from lsdflow.mapping.params import MAPPING_PARAMS
 from params_header import ParamsHeader, assert_same_choices, assert_same_defaults, assert_same_names
-from host.mapping.regularize import MapRegularize
-from host.mapping.subpixel import MapSubpixel
-from host.mapping.unpack import MapUnpack
+from lsdflow.mapping.regularize import MapRegularize
+from lsdflow.mapping.subpixel import MapSubpixel
+from lsdflow.mapping.unpack import MapUnpack
 
 MAPPING = KERNEL_DIR / "mapping"
 LAUNCHERS = [MapUnpack, MapCheck, MapEpipolar, MapGenerate, MapFetch, MapSubpixel, MapLpu,

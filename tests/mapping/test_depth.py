@@ -21,13 +21,13 @@ from dataclasses import fields, replace
 import numpy as np
 import pytest
 
-from host.mapping.codes import (ACT_CREATE, ACT_UPDATE, CODE_ARITH, CODE_EPL, CODE_FAILED,
+from lsdflow.mapping.codes import (ACT_CREATE, ACT_UPDATE, CODE_ARITH, CODE_EPL, CODE_FAILED,
                                 CODE_NONE, CODE_NOT_FOUND, CODE_OK, CODE_OOB, CODE_SCAN)
-from host.mapping.depth import MapDepth
-from host.mapping.layout import band_rows, bands
-from host.mapping.types import MAP_MATCH, POINT, from_blocks, records_to_hyp, to_blocks
-from host.reference.mapping import depth as ref
-from host.reference.mapping.depth import depth_trace, map_depth
+from lsdflow.mapping.depth import MapDepth
+from lsdflow.mapping.layout import band_rows, bands
+from lsdflow.mapping.types import MAP_MATCH, POINT, from_blocks, records_to_hyp, to_blocks
+from lsdflow.reference.mapping import depth as ref
+from lsdflow.reference.mapping.depth import depth_trace, map_depth
 
 from ._fast import (assert_same, bands_buffer, fast_chain, mapping_defines, raw_gradients,
                     run_stage, scan_jobs)

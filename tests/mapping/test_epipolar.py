@@ -26,17 +26,17 @@ import cv2
 import numpy as np
 import pytest
 
-from host.camera import Camera
-from host.lie import so3_exp
-from host.mapping.codes import (ACT_CREATE, ACT_PASS, ACT_SKIP_GRAD, ACT_UPDATE, CODE_ARITH,
+from lsdflow.camera import Camera
+from lsdflow.lie import so3_exp
+from lsdflow.mapping.codes import (ACT_CREATE, ACT_PASS, ACT_SKIP_GRAD, ACT_UPDATE, CODE_ARITH,
                                 CODE_EPL, CODE_NONE, CODE_OOB, CODE_SCAN)
-from host.mapping.epipolar import MapEpipolar
-from host.mapping.layout import DEPTH_OBSERVE, bands
-from host.mapping.types import MAP_JOB, POINT
-from host.mapping.update import make_update
-from host.reference.mapping import epipolar as ref
-from host.reference.mapping.check import map_check
-from host.reference.mapping.unpack import map_unpack
+from lsdflow.mapping.epipolar import MapEpipolar
+from lsdflow.mapping.layout import DEPTH_OBSERVE, bands
+from lsdflow.mapping.types import MAP_JOB, POINT
+from lsdflow.mapping.update import make_update
+from lsdflow.reference.mapping import epipolar as ref
+from lsdflow.reference.mapping.check import map_check
+from lsdflow.reference.mapping.unpack import map_unpack
 
 from ._front import (assert_fields, cu_blocks, cu_rows, device_buffer, pixel_namer, run_stage,
                      stage_program, unblock)

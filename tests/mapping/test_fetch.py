@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.mapping.fetch import MapFetch
-from host.mapping.types import fast_dtypes
-from host.reference.mapping.fetch import map_fetch
+from lsdflow.mapping.fetch import MapFetch
+from lsdflow.mapping.types import fast_dtypes
+from lsdflow.reference.mapping.fetch import map_fetch
 
 from .conftest import to_q88
 from ._fast import (assert_same, bands_buffer, fast_chain, image_buffer, mapping_defines, pack,

@@ -13,10 +13,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.errors import ChannelError
-from host.mapping import codes as K
-from host.mapping.fill import MapFill
-from host.reference.mapping.fill import filled_range, map_fill, validity_sum
+from lsdflow.errors import ChannelError
+from lsdflow.mapping import codes as K
+from lsdflow.mapping.fill import MapFill
+from lsdflow.reference.mapping.fill import filled_range, map_fill, validity_sum
 
 from ._back import Patch, compare_run, mapping_defines, place, realistic_px, ring, run_stage
 from .conftest import H, W, update_for

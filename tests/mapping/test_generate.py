@@ -12,11 +12,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.errors import ChannelError
-from host.mapping.codes import MAX_STEPS
-from host.mapping.generate import MapGenerate
-from host.mapping.types import MAP_JOB, fast_dtypes
-from host.reference.mapping.generate import map_generate
+from lsdflow.errors import ChannelError
+from lsdflow.mapping.codes import MAX_STEPS
+from lsdflow.mapping.generate import MapGenerate
+from lsdflow.mapping.types import MAP_JOB, fast_dtypes
+from lsdflow.reference.mapping.generate import map_generate
 
 from ._fast import (assert_same, bands_buffer, lane_layout, mapping_defines, pack,
                     rows_of_band, run_stage, scan_jobs, with_end_job)

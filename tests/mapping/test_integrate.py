@@ -12,10 +12,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.mapping import codes as K
-from host.mapping.integrate import MapIntegrate
-from host.mapping.types import POINT
-from host.reference.mapping.integrate import map_integrate, skip_increment_base
+from lsdflow.mapping import codes as K
+from lsdflow.mapping.integrate import MapIntegrate
+from lsdflow.mapping.types import POINT
+from lsdflow.reference.mapping.integrate import map_integrate, skip_increment_base
 
 from ._back import compare_run, mapping_defines, realistic_obs, run_stage
 from .conftest import update_for

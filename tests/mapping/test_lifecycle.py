@@ -13,13 +13,13 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from host import synth
-from host.lie import SE3, so3_exp
-from host.mapping.lifecycle import MapLifecycle
-from host.mapping.types import MAP_RECORD
-from host.reference.mapping.lifecycle import (map_init_depth, map_init_random, map_propagate,
+from lsdflow import synth
+from lsdflow.lie import SE3, so3_exp
+from lsdflow.mapping.lifecycle import MapLifecycle
+from lsdflow.mapping.types import MAP_RECORD
+from lsdflow.reference.mapping.lifecycle import (map_init_depth, map_init_random, map_propagate,
                                               map_scale)
-from host.reference.pyramid import gradient_magnitude, max_gradient
+from lsdflow.reference.pyramid import gradient_magnitude, max_gradient
 
 from .conftest import H, W, tracking_flags
 

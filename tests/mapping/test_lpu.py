@@ -20,11 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from host.mapping.codes import MAX_STEPS
-from host.mapping.lpu import MapLpu
-from host.mapping.types import MAP_JOB, fast_dtypes
-from host.reference.mapping.generate import sample_offsets
-from host.reference.mapping.lpu import map_lpu, scan_errors
+from lsdflow.mapping.codes import MAX_STEPS
+from lsdflow.mapping.lpu import MapLpu
+from lsdflow.mapping.types import MAP_JOB, fast_dtypes
+from lsdflow.reference.mapping.generate import sample_offsets
+from lsdflow.reference.mapping.lpu import map_lpu, scan_errors
 
 from ._fast import (assert_same, bands_buffer, fast_chain, mapping_defines, pack, rows_of_band,
                     run_stage, scan_jobs, with_end_job)

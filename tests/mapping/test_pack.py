@@ -14,13 +14,13 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from host.mapping import codes as K
-from host.mapping.layout import bands
-from host.mapping.pack import MapPack
-from host.mapping.types import MAP_RECORD
-from host.reference.mapping.fill import map_fill
-from host.reference.mapping.pack import map_pack, pixel_stats
-from host.reference.mapping.regularize import map_regularize
+from lsdflow.mapping import codes as K
+from lsdflow.mapping.layout import bands
+from lsdflow.mapping.pack import MapPack
+from lsdflow.mapping.types import MAP_RECORD
+from lsdflow.reference.mapping.fill import map_fill
+from lsdflow.reference.mapping.pack import map_pack, pixel_stats
+from lsdflow.reference.mapping.regularize import map_regularize
 
 from ._back import mapping_defines, realistic_px, run_stage
 from .conftest import H, W, update_for

@@ -23,19 +23,19 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from host.camera import Camera
-from host.depthmap import DepthMap, KeyframeState
-from host.errors import InputError
-from host.lie import SE3, Sim3
-from host.mapping import codes as K
-from host.mapping.layout import bands, sum_rows
-from host.mapping.lifecycle import MapLifecycle
-from host.mapping.pipeline import _FAST_GROUPS, _JOBS, MappingPipeline, MapUpdateResult
-from host.mapping.types import MAP_RECORD
-from host.mapping.update import make_update
-from host.pyramid import FramePyramid
-from host.reference.mapping import update as reference_update
-from host.reference.mapping.lifecycle import map_propagate, map_scale
+from lsdflow.camera import Camera
+from lsdflow.depthmap import DepthMap, KeyframeState
+from lsdflow.errors import InputError
+from lsdflow.lie import SE3, Sim3
+from lsdflow.mapping import codes as K
+from lsdflow.mapping.layout import bands, sum_rows
+from lsdflow.mapping.lifecycle import MapLifecycle
+from lsdflow.mapping.pipeline import _FAST_GROUPS, _JOBS, MappingPipeline, MapUpdateResult
+from lsdflow.mapping.types import MAP_RECORD
+from lsdflow.mapping.update import make_update
+from lsdflow.pyramid import FramePyramid
+from lsdflow.reference.mapping import update as reference_update
+from lsdflow.reference.mapping.lifecycle import map_propagate, map_scale
 
 from .conftest import H, W, to_q88, tracking_flags, update_for
 

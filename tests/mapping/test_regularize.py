@@ -13,10 +13,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.mapping import codes as K
-from host.mapping.regularize import MapRegularize
-from host.reference.mapping.fill import map_fill
-from host.reference.mapping.regularize import map_regularize, regularize_sums, regularized_range
+from lsdflow.mapping import codes as K
+from lsdflow.mapping.regularize import MapRegularize
+from lsdflow.reference.mapping.fill import map_fill
+from lsdflow.reference.mapping.regularize import map_regularize, regularize_sums, regularized_range
 
 from ._back import Patch, compare_run, mapping_defines, place, realistic_px, ring, run_stage
 from .conftest import H, W, update_for

@@ -17,11 +17,11 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from host import KERNEL_DIR
-from host.mapping.subpixel import MapSubpixel
-from host.mapping.types import fast_dtypes
-from host.reference.mapping.fetch import map_fetch
-from host.reference.mapping.subpixel import map_interp_cache, map_subpixel
+from lsdflow import KERNEL_DIR
+from lsdflow.mapping.subpixel import MapSubpixel
+from lsdflow.mapping.types import fast_dtypes
+from lsdflow.reference.mapping.fetch import map_fetch
+from lsdflow.reference.mapping.subpixel import map_interp_cache, map_subpixel
 
 from .conftest import to_q88
 from ._fast import (assert_same, bands_buffer, fast_chain, image_buffer, mapping_defines, pack,

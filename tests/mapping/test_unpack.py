@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.mapping.layout import DEPTH_INPUT, bands
-from host.mapping.types import MAP_RECORD
-from host.mapping.unpack import MapUnpack
-from host.reference.mapping.unpack import map_unpack
+from lsdflow.mapping.layout import DEPTH_INPUT, bands
+from lsdflow.mapping.types import MAP_RECORD
+from lsdflow.mapping.unpack import MapUnpack
+from lsdflow.reference.mapping.unpack import map_unpack
 
 from ._front import (assert_fields, cu_rows, device_buffer, pixel_namer, run_stage,
                      stage_program, unblock)

@@ -2,7 +2,7 @@
 
 What lives here
 ---------------
-* ``runtime``: one session-wide :class:`host.opencl.Runtime` (PoCL by default). It caches every
+* ``runtime``: one session-wide :class:`lsdflow.opencl.Runtime` (PoCL by default). It caches every
   program per define set, so tests that ask for the same parameters share one build.
 * ``camera``, ``frame``: a level-1-like pinhole camera (TUM fr1 intrinsics halved, 320x240) and a
   deterministic textured frame built exactly like a pyramid level: seeded noise blurred at
@@ -32,15 +32,15 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from host.camera import Camera  # noqa: F401 (the tests import it from here)
-from host.lie import so3_exp
-from host.opencl import Runtime
-from host.reference.tracking import (track_accumulate, track_interp, track_project, track_read,
+from lsdflow.camera import Camera  # noqa: F401 (the tests import it from here)
+from lsdflow.lie import so3_exp
+from lsdflow.opencl import Runtime
+from lsdflow.reference.tracking import (track_accumulate, track_interp, track_project, track_read,
                                      track_residual)
-from host.reference.tracking.accumulate import track_jacobian
-from host.tracking.params import TRACKING_PARAMS
-from host.tracking.pipeline import CHANNELS, blocks_per_cu, stage_graph
-from host.tracking.types import NSUM, TRIU, from_blocks, to_blocks
+from lsdflow.reference.tracking.accumulate import track_jacobian
+from lsdflow.tracking.params import TRACKING_PARAMS
+from lsdflow.tracking.pipeline import CHANNELS, blocks_per_cu, stage_graph
+from lsdflow.tracking.types import NSUM, TRIU, from_blocks, to_blocks
 
 #: channel name -> element struct name (for from_blocks)
 CHANNEL_STRUCT = {name: struct for name, _, _, struct, _ in CHANNELS}

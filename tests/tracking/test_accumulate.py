@@ -12,9 +12,9 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from host.reference.tracking import track_accumulate
-from host.tracking.accumulate import TrackAccumulate
-from host.tracking.types import NSUM
+from lsdflow.reference.tracking import track_accumulate
+from lsdflow.tracking.accumulate import TrackAccumulate
+from lsdflow.tracking.types import NSUM
 
 from .conftest import (assert_exact, assert_sums_close, frame_pixels, pad_slots,
                        reference_chain, run_stage, small_motion, sum_scales, sum_tolerance,

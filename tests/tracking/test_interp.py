@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.reference.tracking import track_interp, track_project, track_read
-from host.tracking.interp import TrackInterp
-from host.tracking.types import TRACK_UV
+from lsdflow.reference.tracking import track_interp, track_project, track_read
+from lsdflow.tracking.interp import TrackInterp
+from lsdflow.tracking.types import TRACK_UV
 
 from .conftest import (POINT_RTOL, assert_fields, frame_buffer, frame_pixels, pad_slots,
                        run_stage, small_motion, tracking_defines)

@@ -22,11 +22,11 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from host.lie import SE3
-from host.reference.tracking.accumulate import track_jacobian
-from host.tracking.accumulate import TrackAccumulate
-from host.tracking.pipeline import LevelKeypoints, TrackingPipeline, sums_to_system
-from host.tracking.types import NSUM, TRACK_TERM
+from lsdflow.lie import SE3
+from lsdflow.reference.tracking.accumulate import track_jacobian
+from lsdflow.tracking.accumulate import TrackAccumulate
+from lsdflow.tracking.pipeline import LevelKeypoints, TrackingPipeline, sums_to_system
+from lsdflow.tracking.types import NSUM, TRACK_TERM
 
 from .conftest import (U32, Camera, assert_close, assert_exact, backproject, frame_buffer,
                        frame_pixels, reference_chain, run_stage,

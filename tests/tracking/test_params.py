@@ -1,6 +1,6 @@
 """The tracking parameter table: Python (host/tracking/params.py) and kernel header
 (kernels/tracking/params.h) agree, bad values are refused on both sides, and tuning files are
-validated by host.params.load_tuning.
+validated by lsdflow.params.load_tuning.
 """
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import re
 
 import pytest
 
-from host import KERNEL_DIR
-from host.errors import InputError, ParamError
-from host.params import find_tuning, load_tuning, save_tuning
-from host.tracking.params import TRACKING_PARAMS
+from lsdflow import KERNEL_DIR
+from lsdflow.errors import InputError, ParamError
+from lsdflow.params import find_tuning, load_tuning, save_tuning
+from lsdflow.tracking.params import TRACKING_PARAMS
 from params_header import ParamsHeader, assert_same_choices, assert_same_defaults, assert_same_names
 
 HEADER = KERNEL_DIR / "tracking" / "params.h"
@@ -186,8 +186,8 @@ def test_find_tuning_prefers_the_most_specific_device(tmp_path):
 
 def test_every_project_tuning_file_is_valid_for_its_table():
     """The files in tuning/ are data the launchers read back: each one loads against its table."""
-    from host import TUNING_DIR
-    from host.mapping.params import MAPPING_PARAMS
+    from lsdflow import TUNING_DIR
+    from lsdflow.mapping.params import MAPPING_PARAMS
 
     tables = {"tracking": TRACKING_PARAMS, "mapping": MAPPING_PARAMS}
     files = sorted(TUNING_DIR.glob("*.json"))

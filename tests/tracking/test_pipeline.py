@@ -1,6 +1,6 @@
 """The whole tracking core: dataflow (five stage kernels + emulated channels) and fused variants.
 
-Every parameter setting is held to the NumPy reference (host.reference.tracking.evaluate):
+Every parameter setting is held to the NumPy reference (lsdflow.reference.tracking.evaluate):
 per-keypoint flags exactly, the 32 sums within the float32 summation bound of
 conftest.sum_tolerance. The two variants run the same stage functions in the same order, so
 they must agree bit for bit. Also: independence of TRACK_CU, determinism, re-binding of the pose
@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.lie import so3_exp
-from host.reference.tracking import evaluate
-from host.tracking.pipeline import LevelKeypoints, TrackingPipeline, TrackResult
-from host.tracking.types import NSUM, TRIU
+from lsdflow.lie import so3_exp
+from lsdflow.reference.tracking import evaluate
+from lsdflow.tracking.pipeline import LevelKeypoints, TrackingPipeline, TrackResult
+from lsdflow.tracking.types import NSUM, TRIU
 
 from .conftest import (assert_exact, assert_sums_close, frame_buffer, frame_pixels,
                        make_keypoints, reference_chain, small_motion, sum_scales, sum_tolerance)

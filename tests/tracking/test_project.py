@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.cltypes import camera_arg, pose_arg
-from host.lie import so3_exp
-from host.reference.tracking import track_project, track_read
-from host.tracking.project import TrackProject
+from lsdflow.cltypes import camera_arg, pose_arg
+from lsdflow.lie import so3_exp
+from lsdflow.reference.tracking import track_project, track_read
+from lsdflow.tracking.project import TrackProject
 
 from .conftest import (POINT_RTOL, assert_fields, pad_slots, run_stage, small_motion,
                        tracking_defines)

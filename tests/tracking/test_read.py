@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.reference.tracking import track_read
-from host.tracking.pipeline import LevelKeypoints
-from host.tracking.read import TrackRead
+from lsdflow.reference.tracking import track_read
+from lsdflow.tracking.pipeline import LevelKeypoints
+from lsdflow.tracking.read import TrackRead
 
 from .conftest import assert_fields, pad_slots, run_stage, tracking_defines
 

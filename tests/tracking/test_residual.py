@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.cltypes import camera_arg, pose_arg
-from host.tracking.residual import TrackResidual
+from lsdflow.cltypes import camera_arg, pose_arg
+from lsdflow.tracking.residual import TrackResidual
 
 from .conftest import (POINT_RTOL, assert_fields, frame_pixels, pad_slots, reference_chain,
                        run_stage, small_motion, tracking_defines)

@@ -4,7 +4,7 @@ Per pixel of the keyframe: maxgrad (the 3x3 maximum of the half-difference gradi
 as host/reference/pyramid.py computes it, 0 on the one-pixel border), the raw central
 differences gx, gy (0 on the border) and the dispatch decision (MAP_ACT_*, the first rule that
 applies, see the kernel's head comment). float32 throughout; decisions compare exactly as the
-kernel does. Arrays are (H, W) per-pixel structs (:data:`host.mapping.types.POINT`).
+kernel does. Arrays are (H, W) per-pixel structs (:data:`lsdflow.mapping.types.POINT`).
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 The 8-bit record fields are widened to int32 (blacklisted keeps its sign), the float fields are
 copied, and each pixel carries its keyframe intensity. Arrays are (H, W) per-pixel structs
-(:data:`host.mapping.types.POINT`); the kernel sends the same values in blocks of MAP_UNROLL.
+(:data:`lsdflow.mapping.types.POINT`); the kernel sends the same values in blocks of MAP_UNROLL.
 """
 from __future__ import annotations
 
