@@ -1,0 +1,84 @@
+"""The LSD-SLAM constants as literals, copied by hand from shared/reference/lsd-slam-facts.md.
+
+``FACTS`` is what tests/test_constants.py holds both ``lsdflow.constants`` and
+``kernels/common/lsd_constants.h`` to: a wrong value typed into both files fails here, because
+this table is written independently of them, as the facts sheet prints it (section numbers
+are the sheet's). Each row is ``(NAME, value, section)``; the value is the sheet's number (a
+product like 0.5^2 written out as the sheet gives it), ``NAME`` the name in
+``lsdflow.constants`` (``LSD_<NAME>`` in the header).
+
+``PROJECT_CHOICES`` lists the constants of ``lsdflow.constants`` that are not LSD-SLAM's, with
+the reason; a constant in neither table fails the test, so a new constant has to be classified.
+
+Do not generate this file from constants.py: the point is a second, independent transcription.
+"""
+from __future__ import annotations
+
+#: (name in lsdflow.constants, value from the facts sheet, section of the facts sheet)
+FACTS: tuple[tuple[str, object, str], ...] = (
+    # §1.1 pyramid / levels
+    ("PYRAMID_LEVELS", 5, "§1.1"),
+    ("SE3_TRACKING_MIN_LEVEL", 1, "§1.1"),
+    ("SE3_TRACKING_MAX_LEVEL", 5, "§1.1"),
+    # §1.2 tracker settings (DenseDepthTrackerSettings)
+    ("LAMBDA_INITIAL", 0.0, "§1.2"),
+    ("LAMBDA_SUCCESS_FAC", 0.5, "§1.2"),
+    ("LAMBDA_FAIL_FAC", 2.0, "§1.2"),
+    ("STEP_SIZE_MIN", 1e-8, "§1.2, §4.6"),
+    ("CONVERGENCE_EPS", 0.999, "§1.2, §4.6"),
+    # settings give 5, 20, 50, 100, 100; SlamSystem forces level 4 to 0 for SE3 frame tracking
+    ("MAX_ITS_PER_LEVEL", (5, 20, 50, 100, 0), "§1.1, §1.2, §16.2"),
+    ("VAR_WEIGHT", 1.0, "§1.2, §4.4"),
+    ("HUBER_D_SE3", 1.5, "§1.2, §4.4"),  # huber_d = 3, SE3 uses huber_d / 2
+    # §1.3 tracking quality / lost
+    ("MAX_DIFF_CONSTANT", 1600.0, "§1.3, §4.3"),  # 40^2
+    ("MAX_DIFF_GRAD_MULT", 0.25, "§1.3, §4.3"),  # 0.5^2
+    ("MIN_GOODPERGOODBAD_PIXEL", 0.5, "§1.3, §4.6"),
+    ("MIN_GOODPERALL_PIXEL", 0.04, "§1.3, §4.6"),
+    ("MIN_GOODPERALL_PIXEL_ABSMIN", 0.01, "§1.3, §4.6"),
+    ("INITIALIZATION_PHASE_COUNT", 5, "§1.3, §4.7"),
+    ("MIN_NUM_MAPPED", 5, "§1.3"),
+    # §0 / §1.7: cameraPixelNoise = 4, squared
+    ("CAMERA_PIXEL_NOISE2", 16.0, "§0, §1.7, §4.4"),
+    # §1.4 depth hypothesis validity / variance
+    ("VALIDITY_COUNTER_MAX", 5.0, "§1.4"),
+    ("VALIDITY_COUNTER_MAX_VARIABLE", 250.0, "§1.4"),
+    ("VALIDITY_COUNTER_INC", 5, "§1.4, §7.8"),
+    ("VALIDITY_COUNTER_DEC", 5, "§1.4, §7.8"),
+    ("VALIDITY_COUNTER_INITIAL_OBSERVE", 5, "§1.4, §7.7"),
+    ("VAL_SUM_MIN_FOR_CREATE", 30, "§1.4, §8.1"),
+    ("VAL_SUM_MIN_FOR_KEEP", 24, "§1.4, §8.2"),
+    ("VAL_SUM_MIN_FOR_UNBLACKLIST", 100, "§1.4, §8.1"),
+    ("MIN_BLACKLIST", -1, "§1.4"),
+    ("SUCC_VAR_INC_FAC", 1.01, "§1.4, §7.8"),
+    ("FAIL_VAR_INC_FAC", 1.1, "§1.4, §7.8"),
+    ("MAX_VAR", 0.25, "§1.4"),  # 0.5^2
+    ("VAR_RANDOM_INIT_INITIAL", 0.125, "§1.4, §8.7"),  # 0.5 * MAX_VAR
+    ("VAR_GT_INIT_INITIAL", 1e-4, "§1.4, §8.7"),  # 0.01^2
+    # §1.5 stereo
+    ("MIN_DEPTH", 0.05, "§1.5"),
+    ("MAX_EPL_LENGTH_CROP", 30.0, "§1.5, §7.5"),
+    ("MIN_EPL_LENGTH_CROP", 3.0, "§1.5, §7.5"),
+    ("GRADIENT_SAMPLE_DIST", 1.0, "§1.5, §7.4"),
+    ("SAMPLE_POINT_TO_BORDER", 7, "§1.5, §7.5"),
+    ("MAX_ERROR_STEREO", 1300.0, "§1.5, §7.5"),
+    ("MIN_DISTANCE_ERROR_STEREO", 1.5, "§1.5, §7.5"),
+    ("STEREO_EPL_VAR_FAC", 2.0, "§1.5, §7.5"),
+    ("MIN_EPL_GRAD_SQUARED", 4.0, "§1.5, §7.4"),  # 2^2
+    ("MIN_EPL_LENGTH_SQUARED", 1.0, "§1.5, §7.4"),
+    ("MIN_EPL_ANGLE_SQUARED", 0.09, "§1.5, §7.4"),  # 0.3^2
+    ("MIN_USE_GRAD", 5.0, "§1.5, §1.7, §16.6"),  # MIN_ABS_GRAD_CREATE = ..._DECREASE = minUseGrad
+    ("DIVISION_EPS", 1e-10, "§1.5"),
+    # §1.6 regularisation
+    ("REG_DIST_VAR", 0.005625, "§1.6"),  # (0.075 * depthSmoothingFactor)^2, factor 1
+    # §0 / §1.7 / §9.1 keyframe selection: the ROS cfg values (settings.cpp has 4 / 3), which
+    # are the effective defaults of every ROS run (§0); §15 leaves the choice open, the project
+    # reproduces ROS runs
+    ("KF_DIST_WEIGHT", 3.0, "§0, §1.7, §9.1"),
+    ("KF_USAGE_WEIGHT", 4.0, "§0, §1.7, §9.1"),
+)
+
+#: (name in lsdflow.constants, value, why it is the project's and not LSD-SLAM's). Empty today:
+#: every constant in lsdflow.constants is from the facts sheet. The project's own design values
+#: (lanes, banks, fixed-point formats, ...) are tunables in the params tables, not here.
+PROJECT_CHOICES: tuple[tuple[str, object, str], ...] = ()
