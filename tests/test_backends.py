@@ -81,7 +81,12 @@ def kernel_programs() -> list[str]:
 def param_table(program: str) -> ParamTable | None:
     """The ParamTable of the program's pipeline (host/<pipeline>/params.py), if there is one."""
     parts = program.split("/")
-    if len(parts) < 2 or importlib.util.find_spec(f"lsdflow.{parts[0]}.params") is None:
+    if len(parts) < 2:
+        return None
+    try:
+        if importlib.util.find_spec(f"lsdflow.{parts[0]}.params") is None:
+            return None
+    except ModuleNotFoundError:  # lsdflow.<name> is a module, not a package
         return None
     module = importlib.import_module(f"lsdflow.{parts[0]}.params")
     tables = [v for v in vars(module).values() if isinstance(v, ParamTable)]

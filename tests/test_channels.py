@@ -17,7 +17,7 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from lsdflow import KERNEL_DIR
+from lsdflow.resources import kernel_dir
 from lsdflow.channels import HOST, Channel, ChannelGraph, Fifos
 from lsdflow.errors import ChannelError, DeviceError
 from lsdflow.opencl import Runtime
@@ -28,6 +28,8 @@ from lsdflow.tracking.interp import TrackInterp
 from lsdflow.tracking.project import TrackProject
 from lsdflow.tracking.read import TrackRead
 from lsdflow.tracking.residual import TrackResidual
+
+KERNEL_DIR = kernel_dir()
 
 PROBE_SOURCE = Path(__file__).resolve().parent / "kernels" / "channel_probe.cl"
 BASE = 7  #: the producer's first value

@@ -17,7 +17,7 @@ import re
 
 import pytest
 
-from lsdflow import KERNEL_DIR
+from lsdflow.resources import kernel_dir
 from lsdflow.errors import ParamError
 from lsdflow.mapping import codes
 from lsdflow.mapping.check import MapCheck
@@ -36,6 +36,8 @@ from params_header import ParamsHeader, assert_same_choices, assert_same_default
 from lsdflow.mapping.regularize import MapRegularize
 from lsdflow.mapping.subpixel import MapSubpixel
 from lsdflow.mapping.unpack import MapUnpack
+
+KERNEL_DIR = kernel_dir()
 
 MAPPING = KERNEL_DIR / "mapping"
 LAUNCHERS = [MapUnpack, MapCheck, MapEpipolar, MapGenerate, MapFetch, MapSubpixel, MapLpu,

@@ -17,11 +17,13 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from lsdflow import KERNEL_DIR
+from lsdflow.resources import kernel_dir
 from lsdflow.mapping.subpixel import MapSubpixel
 from lsdflow.mapping.types import fast_dtypes
 from lsdflow.reference.mapping.fetch import map_fetch
 from lsdflow.reference.mapping.subpixel import map_interp_cache, map_subpixel
+
+KERNEL_DIR = kernel_dir()
 
 from .conftest import to_q88
 from ._fast import (assert_same, bands_buffer, fast_chain, image_buffer, mapping_defines, pack,

@@ -9,11 +9,13 @@ import re
 
 import pytest
 
-from lsdflow import KERNEL_DIR
+from lsdflow.resources import kernel_dir
 from lsdflow.errors import InputError, ParamError
 from lsdflow.params import find_tuning, load_tuning, save_tuning
 from lsdflow.tracking.params import TRACKING_PARAMS
 from params_header import ParamsHeader, assert_same_choices, assert_same_defaults, assert_same_names
+
+KERNEL_DIR = kernel_dir()
 
 HEADER = KERNEL_DIR / "tracking" / "params.h"
 
@@ -186,8 +188,10 @@ def test_find_tuning_prefers_the_most_specific_device(tmp_path):
 
 def test_every_project_tuning_file_is_valid_for_its_table():
     """The files in tuning/ are data the launchers read back: each one loads against its table."""
-    from lsdflow import TUNING_DIR
     from lsdflow.mapping.params import MAPPING_PARAMS
+    from lsdflow.resources import tuning_dir
+
+    TUNING_DIR = tuning_dir()
 
     tables = {"tracking": TRACKING_PARAMS, "mapping": MAPPING_PARAMS}
     files = sorted(TUNING_DIR.glob("*.json"))
