@@ -15,8 +15,9 @@ What lives here
 * :func:`run_stage`: one stage kernel alone, the host standing in for its neighbours
   (``stage_graph`` FIFOs filled with ``host_write``, drained with ``host_read``, counters checked).
 * :func:`reference_chain`: the NumPy references of all stages, giving every channel's contents.
-* :func:`assert_exact`, :func:`assert_close`, :func:`assert_sums_close`: comparisons whose failure
-  message names the indices and both values.
+* :func:`assert_fields` (bit for bit, via tests/bitexact.py), :func:`assert_exact`,
+  :func:`assert_close`, :func:`assert_sums_close`: comparisons whose failure message names the
+  indices and both values.
 * :func:`sum_scales`, :func:`sum_tolerance`: the float32 accumulation error bound used for sums.
 
 Conventions as in the kernels: the pose (R, t) maps keyframe coordinates to frame coordinates;
@@ -42,16 +43,18 @@ from lsdflow.tracking.params import TRACKING_PARAMS
 from lsdflow.tracking.pipeline import CHANNELS, blocks_per_cu, stage_graph
 from lsdflow.tracking.types import NSUM, TRIU, from_blocks, to_blocks
 
+from bitexact import assert_bitexact
+
 #: channel name -> element struct name (for from_blocks)
 CHANNEL_STRUCT = {name: struct for name, _, _, struct, _ in CHANNELS}
 
 #: unit roundoff of float32 (half an ulp of 1)
 U32 = 2.0 ** -24
 
-#: per-point tolerance, relative: kernel and reference do the same float32 operations in the
-#: same order (FP_CONTRACT OFF), so on PoCL they agree bit for bit (measured). 1e-6 leaves room
-#: for a device whose divisions and square roots are not correctly rounded (OpenCL allows 2.5 and
-#: 3 ulp), compounded over the few dependent operations of a stage (~10 ulp ~ 6e-7).
+#: per-point tolerance, relative, for comparisons on a device other than PoCL only: there
+#: divisions and square roots need not be correctly rounded (OpenCL allows 2.5 and 3 ulp). On PoCL
+#: kernel and reference do the same float32 operations in the same order (FP_CONTRACT OFF), so the
+#: stage tests hold them to the same bits (:func:`assert_fields`).
 POINT_RTOL = 1e-6
 
 
@@ -269,19 +272,10 @@ def assert_close(actual, expected, what: str, rtol: float = POINT_RTOL, atol=0.0
                            f"{_describe(bad, a, e)}")
 
 
-def assert_fields(actual: np.ndarray, expected: np.ndarray, what: str,
-                  rtol: float = POINT_RTOL, atol: Mapping[str, float] | None = None) -> None:
-    """Compare two structured per-point arrays field by field: int fields exactly, floats close.
-
-    ``atol`` per field covers values that are sums of larger terms (cancellation).
-    """
-    assert actual.dtype.names == expected.dtype.names, f"{what}: fields differ"
-    for name in expected.dtype.names:
-        if expected.dtype[name].kind == "f":
-            assert_close(actual[name], expected[name], f"{what}.{name}", rtol,
-                         (atol or {}).get(name, 0.0))
-        else:
-            assert_exact(actual[name], expected[name], f"{what}.{name}")
+def assert_fields(actual: np.ndarray, expected: np.ndarray, what: str) -> None:
+    """Two structured per-point arrays bit for bit in every field (floats as their bit patterns,
+    so NaN payloads and -0.0 count); the message names the slot, both values and their bits."""
+    assert_bitexact(actual, expected, what, where=lambda i: f"slot {i}")
 
 
 # -------------------------------------------------------------------------- sum tolerances ----
@@ -319,6 +313,51 @@ def sum_tolerance(scales: np.ndarray, n_blk: int, unroll: int) -> np.ndarray:
     Measured on PoCL: the errors are 35 to 130 times below this bound.
     """
     return (n_blk + unroll + 2) * U32 * scales
+
+
+def banked_sums(terms: np.ndarray, compute_units: int, n_blk: int, unroll: int,
+                banks: int) -> np.ndarray:
+    """(compute_units, 32) float32: the kernel's own float32 sums, in its fixed order.
+
+    The reference (track_accumulate) gives the exact float64 sums; the kernel adds float32
+    summands into TRACK_BANKS partial sums (lane l of block i into lane-bank set i mod
+    (banks / unroll)), then adds the sets in order and the lanes in order (accumulate.cl,
+    track_acc_add / track_acc_finish). This replays exactly that, every operation in float32 in
+    the kernel's order (FP_CONTRACT OFF), so on PoCL the kernel's sums must have the same bits.
+    The summands are formed as in track_acc_add: J zeroed outside the image, w J_i J_j as
+    (w J_i) J_j, w r J_i as (w r) J_i, w r r, usage and the three counts (r, w, usage are not
+    masked there: the residual stage makes them 0 outside the image).
+    """
+    lane_banks = banks // unroll
+    assert lane_banks * unroll == banks and len(terms) == compute_units * n_blk * unroll
+    t = terms.reshape(compute_units, n_blk, unroll)
+    inb = (t["flags"] & 1) != 0
+    good = (t["flags"] & 2) != 0
+    J = track_jacobian(terms).reshape(compute_units, n_blk, unroll, 6)
+    J = np.where(inb[..., None], J, np.float32(0)).astype(np.float32)
+    w, r = t["w"], t["r"]
+    S = np.empty((compute_units, n_blk, unroll, NSUM), np.float32)
+    with np.errstate(all="ignore"):
+        for k, (i, j) in enumerate(TRIU):
+            S[..., k] = (w * J[..., i]) * J[..., j]
+        wr = w * r
+        for i in range(6):
+            S[..., 21 + i] = wr * J[..., i]
+        S[..., 27] = wr * r
+        S[..., 28] = t["usage"]
+        S[..., 29] = np.where(inb, 1, 0)
+        S[..., 30] = np.where(inb & good, 1, 0)
+        S[..., 31] = np.where(inb & ~good, 1, 0)
+        acc = np.zeros((compute_units, lane_banks, unroll, NSUM), np.float32)
+        for i in range(n_blk):
+            acc[:, i % lane_banks] += S[:, i]
+        s = acc[:, 0].copy()
+        for b in range(1, lane_banks):
+            s += acc[:, b]
+        total = s[:, 0].copy()
+        for lane in range(1, unroll):
+            total += s[:, lane]
+    return total
 
 
 def assert_sums_close(actual: np.ndarray, expected: np.ndarray, tol: np.ndarray, what: str) -> None:

@@ -1,10 +1,16 @@
 """Stage 5 alone (kernels/tracking/accumulate.cl) against host/reference/tracking/accumulate.py.
 
 Input: the reference residual stage's terms for every slot. Output: per-compute-unit sums and
-per-slot flags in memory. Each compute unit's 32 sums are compared with the float64 reference
-over that unit's own slots: the counts exactly, the others within the float32 summation bound of
-conftest.sum_tolerance (rounding chains of at most n_blk + TRACK_UNROLL additions, times the
-sum of |summands|). Flags are copied, so they agree exactly.
+per-slot flags in memory. Flags are copied, so they agree exactly. Each compute unit's 32 sums
+are held two ways:
+
+* bit for bit to conftest.banked_sums, which replays the kernel's float32 additions in its fixed
+  bank/lane order (the order is part of the design: deterministic, independent of timing);
+* to the float64 reference over that unit's own slots (the exact sums, no banks): the counts
+  exactly, the others within the float32 summation bound of conftest.sum_tolerance. This is the
+  one tolerance of the stage, and it is by design: the reference is the exact answer, and a
+  float32 sum in any order differs from it by rounding (chains of at most n_blk + TRACK_UNROLL
+  additions, times the sum of |summands|).
 """
 from __future__ import annotations
 
@@ -16,8 +22,10 @@ from lsdflow.reference.tracking import track_accumulate
 from lsdflow.tracking.accumulate import TrackAccumulate
 from lsdflow.tracking.types import NSUM
 
-from .conftest import (assert_exact, assert_sums_close, frame_pixels, pad_slots,
-                       reference_chain, run_stage, small_motion, sum_scales, sum_tolerance,
+from bitexact import assert_bitexact
+
+from .conftest import (assert_exact, assert_sums_close, banked_sums, frame_pixels, pad_slots,
+                       SUM_NAMES, reference_chain, run_stage, small_motion, sum_scales, sum_tolerance,
                        tracking_defines)
 
 
@@ -45,6 +53,9 @@ def test_accumulate_matches_reference(runtime, camera, frame, keypoints, unroll,
     terms = ref["ch_residual_to_accumulate"]
     sums, flags = _run_accumulate(runtime, terms, unroll, cu, bank_factor * unroll, n_blk)
     assert_exact(flags, ref["flags"], "flags")
+    assert_bitexact(sums, banked_sums(terms, cu, n_blk, unroll, bank_factor * unroll),
+                    "per-compute-unit sums vs the kernel-order float32 replay",
+                    where=lambda i: f"CU {i // NSUM} sum {SUM_NAMES[i % NSUM]}")
     per_cu = n_blk * unroll
     for c in range(cu):
         part = terms[c * per_cu:(c + 1) * per_cu]

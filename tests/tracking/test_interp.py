@@ -3,8 +3,7 @@
 Input: the reference projection of every slot (invalid lanes at the safe address (2, 2)) and
 the frame cache in Q8.8 (TRACK_FIXED_POINT = 1) or float (0). Both paths are float32 (the
 fixed-point one after an exact integer horizontal pass), in the same operation order as the
-reference, so samples agree within POINT_RTOL (bit-identical on PoCL); the gradients are
-differences of pixels up to 255, so where they cancel to ~0 an absolute 1e-6 * 255 is allowed.
+reference, so samples and gradients agree bit for bit.
 """
 from __future__ import annotations
 
@@ -15,10 +14,8 @@ from lsdflow.reference.tracking import track_interp, track_project, track_read
 from lsdflow.tracking.interp import TrackInterp
 from lsdflow.tracking.types import TRACK_UV
 
-from .conftest import (POINT_RTOL, assert_fields, frame_buffer, frame_pixels, pad_slots,
+from .conftest import (assert_fields, frame_buffer, frame_pixels, pad_slots,
                        run_stage, small_motion, tracking_defines)
-
-ATOL = {"intensity": POINT_RTOL * 255, "gx": POINT_RTOL * 255, "gy": POINT_RTOL * 255}
 
 
 def _run_interp(runtime, camera, pixels, uv, fixed_point, unroll, cu, n_blk, gather=0):
@@ -42,8 +39,7 @@ def test_interp_matches_reference(runtime, camera, frame, keypoints, unroll, cu,
     uv, _ = track_project(points, *small_motion(), camera)
     pixels = frame_pixels(frame, fixed_point)
     got = _run_interp(runtime, camera, pixels, uv, fixed_point, unroll, cu, n_blk, gather)
-    assert_fields(got, track_interp(pixels, uv, bool(fixed_point)), "ch_interp_to_residual",
-                  atol=ATOL)
+    assert_fields(got, track_interp(pixels, uv, bool(fixed_point)), "ch_interp_to_residual")
 
 
 def _extreme_positions(camera) -> np.ndarray:
@@ -73,8 +69,7 @@ def test_interp_at_window_extremes_and_fraction_edges(runtime, camera, frame, fi
     slots[:len(uv)] = uv
     pixels = frame_pixels(frame, fixed_point)
     got = _run_interp(runtime, camera, pixels, slots, fixed_point, unroll, cu, n_blk, gather)
-    assert_fields(got, track_interp(pixels, slots, bool(fixed_point)), "extreme samples",
-                  atol=ATOL)
+    assert_fields(got, track_interp(pixels, slots, bool(fixed_point)), "extreme samples")
 
 
 @pytest.mark.parametrize("gather", [0, 1], ids=["loop", "lanes"])

@@ -1,8 +1,11 @@
 """The whole tracking core: dataflow (five stage kernels + emulated channels) and fused variants.
 
 Every parameter setting is held to the NumPy reference (lsdflow.reference.tracking.evaluate):
-per-keypoint flags exactly, the 32 sums within the float32 summation bound of
-conftest.sum_tolerance. The two variants run the same stage functions in the same order, so
+per-keypoint flags exactly; each compute unit's 32 float32 sums bit for bit to
+conftest.banked_sums (the reference chain's terms added in the kernel's fixed bank/lane order),
+and the host's float64 total of them bit for bit; and the total within the float32 summation
+bound of conftest.sum_tolerance of the exact float64 reference sums (by design the one
+tolerance: float32 sums against the exact answer). The two variants run the same stage functions in the same order, so
 they must agree bit for bit. Also: independence of TRACK_CU, determinism, re-binding of the pose
 and of a second keypoint set, and the TrackResult normalisation.
 """
@@ -16,8 +19,10 @@ from lsdflow.reference.tracking import evaluate
 from lsdflow.tracking.pipeline import LevelKeypoints, TrackingPipeline, TrackResult
 from lsdflow.tracking.types import NSUM, TRIU
 
-from .conftest import (assert_exact, assert_sums_close, frame_buffer, frame_pixels,
-                       make_keypoints, reference_chain, small_motion, sum_scales, sum_tolerance)
+from bitexact import assert_bitexact
+
+from .conftest import (SUM_NAMES, assert_exact, assert_sums_close, banked_sums, frame_buffer,
+                       frame_pixels, make_keypoints, pad_slots, reference_chain, small_motion, sum_scales, sum_tolerance)
 
 #: (TRACK_CU, TRACK_UNROLL, TRACK_BANKS, TRACK_FIXED_POINT, TRACK_GATHER): scalar, small and
 #: wide vectors, one and two lane-bank sets, one and two compute units, both frame caches, both
@@ -48,7 +53,8 @@ def _run(runtime, params, camera, frame, keypoints, R, t):
 
 
 def _check_against_reference(res: TrackResult, flags, pipe, camera, frame, keypoints, R, t,
-                             what: str) -> None:
+                             what: str, result_host: np.ndarray | None = None) -> None:
+    """``result_host``: the per-CU sums of this evaluation (default: the pipeline's last)."""
     xyzd, iv = keypoints
     pixels = frame_pixels(frame, pipe.fixed_point)
     sums, ref_flags = evaluate(xyzd, iv, pixels, R, t, camera, pipe.fixed_point)
@@ -58,6 +64,20 @@ def _check_against_reference(res: TrackResult, flags, pipe, camera, frame, keypo
     tol = sum_tolerance(sum_scales(terms), pipe.blocks_per_cu(len(xyzd)), pipe.unroll)
     assert_sums_close(res.sums, sums, tol, what)
     assert res.n_ref == len(xyzd)
+    # bit for bit: every slot's terms (padding included) added in the kernel's order
+    cu, unroll = pipe.compute_units, pipe.unroll
+    px, pv, n_blk = pad_slots(xyzd, iv, cu, unroll)
+    slot_terms = reference_chain(px, pv, pixels, R, t, camera, pipe.fixed_point)[
+        "ch_residual_to_accumulate"]
+    per_cu = banked_sums(slot_terms, cu, n_blk, unroll, int(pipe.params["TRACK_BANKS"]))
+    got = pipe.result_host if result_host is None else result_host
+    assert_bitexact(got.reshape(cu, NSUM), per_cu, f"{what}: per-CU sums",
+                    where=lambda i: f"CU {i // NSUM} sum {SUM_NAMES[i % NSUM]}")
+    total = per_cu[0].astype(np.float64)
+    for c in range(1, cu):
+        total = total + per_cu[c].astype(np.float64)
+    assert_bitexact(np.asarray(res.sums, np.float64), total, f"{what}: host total",
+                    where=lambda i: SUM_NAMES[i])
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
@@ -126,8 +146,10 @@ def test_changing_only_the_pose_rebinds_it(runtime, camera, frame, keypoints, va
     res_a = pipe.evaluate(kps, fb, camera, *pose_a)
     res_b = pipe.evaluate(kps, fb, camera, *pose_b)
     flags_b = pipe.last_flags()
+    host_b = pipe.result_host.copy()
     res_a2 = pipe.evaluate(kps, fb, camera, *pose_a)
-    _check_against_reference(res_b, flags_b, pipe, camera, frame, keypoints, *pose_b, "pose B")
+    _check_against_reference(res_b, flags_b, pipe, camera, frame, keypoints, *pose_b, "pose B",
+                             host_b)
     _, fresh_b, _ = _run(runtime, params, camera, frame, keypoints, *pose_b)
     assert_exact(res_b.sums, fresh_b.sums, "pose B, re-bound vs fresh pipeline")
     assert_exact(res_a2.sums, res_a.sums, "pose A evaluated again")

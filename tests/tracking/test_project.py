@@ -1,8 +1,8 @@
 """Stage 2 alone (kernels/tracking/project.cl) against host/reference/tracking/project.py.
 
 Input: the reference read stage's points for every slot (padding included). Output: both
-channels, compared lane by lane. The in-bounds decision must agree exactly; positions within
-POINT_RTOL (same float32 operations in the same order: bit-identical on PoCL).
+channels, compared lane by lane, bit for bit in every field (the same float32 operations in
+the same order, FP_CONTRACT OFF: on PoCL nothing else is right).
 """
 from __future__ import annotations
 
@@ -14,8 +14,7 @@ from lsdflow.lie import so3_exp
 from lsdflow.reference.tracking import track_project, track_read
 from lsdflow.tracking.project import TrackProject
 
-from .conftest import (POINT_RTOL, assert_fields, pad_slots, run_stage, small_motion,
-                       tracking_defines)
+from .conftest import assert_fields, pad_slots, run_stage, small_motion, tracking_defines
 
 POSES = {
     "small": small_motion(),
@@ -43,11 +42,7 @@ def test_project_matches_reference(runtime, camera, keypoints, unroll, cu, pose_
     points, out, (uv, warped) = _run_project(runtime, camera, keypoints, POSES[pose_name],
                                              unroll, cu)
     assert_fields(out["ch_project_to_interp"], uv, "ch_project_to_interp")
-    # x', y' are sums of terms of size |p|: allow POINT_RTOL of that size where they cancel
-    size = np.abs(points["x"]) + np.abs(points["y"]) + np.abs(points["z"]) + 1.0
-    size = np.where(np.isfinite(size), size, 0.0)
-    assert_fields(out["ch_project_to_residual"], warped, "ch_project_to_residual",
-                  atol={"x": POINT_RTOL * size, "y": POINT_RTOL * size, "z": POINT_RTOL * size})
+    assert_fields(out["ch_project_to_residual"], warped, "ch_project_to_residual")
 
 
 def test_project_inputs_cover_every_rejection_path(camera, keypoints):

@@ -2,7 +2,7 @@
 
 The keypoints go to the device in the blocked layout of ``LevelKeypoints.upload``; the kernel's
 two output channels are drained by the host. Reading is a pure copy, so every lane (padding
-included, NaN and inf coordinates included) must come out bit for bit.
+included, NaN and inf coordinates included) must come out bit for bit (tests/bitexact.py).
 """
 from __future__ import annotations
 
@@ -31,14 +31,14 @@ def _run_read(runtime, keypoints, unroll, cu):
 @pytest.mark.parametrize("unroll", [1, 4, 16])
 def test_read_points_are_copied_exactly(runtime, keypoints, unroll, cu):
     out, (points, _) = _run_read(runtime, keypoints, unroll, cu)
-    assert_fields(out["ch_read_to_project"], points, "ch_read_to_project", rtol=0.0)
+    assert_fields(out["ch_read_to_project"], points, "ch_read_to_project")
 
 
 @pytest.mark.parametrize("cu", [1, 2])
 @pytest.mark.parametrize("unroll", [1, 4, 16])
 def test_read_attributes_are_copied_exactly(runtime, keypoints, unroll, cu):
     out, (_, attrs) = _run_read(runtime, keypoints, unroll, cu)
-    assert_fields(out["ch_read_to_residual"], attrs, "ch_read_to_residual", rtol=0.0)
+    assert_fields(out["ch_read_to_residual"], attrs, "ch_read_to_residual")
 
 
 def test_read_pads_the_last_blocks_with_idepth_zero(runtime, keypoints):

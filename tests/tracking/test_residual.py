@@ -1,8 +1,8 @@
 """Stage 4 alone (kernels/tracking/residual.cl) against host/reference/tracking/residual.py.
 
 Inputs: the reference read, project and interp outputs for every slot, fed to the three input
-channels. The flags (in bounds, good) must agree exactly; r, the weights and the scaled
-gradients within POINT_RTOL (same float32 operations in the same order).
+channels. Every field (flags, r, the weights, the scaled gradients, the warped point) must
+agree bit for bit (same float32 operations in the same order, FP_CONTRACT OFF).
 """
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 from lsdflow.cltypes import camera_arg, pose_arg
 from lsdflow.tracking.residual import TrackResidual
 
-from .conftest import (POINT_RTOL, assert_fields, frame_pixels, pad_slots, reference_chain,
+from .conftest import (assert_fields, frame_pixels, pad_slots, reference_chain,
                        run_stage, small_motion, tracking_defines)
 
 INPUTS = ("ch_read_to_residual", "ch_project_to_residual", "ch_interp_to_residual")
@@ -34,9 +34,7 @@ def test_residual_matches_reference(runtime, camera, frame, keypoints, unroll, c
                     {name: ref[name] for name in INPUTS},
                     {"T": pose_arg(R, t), "cam": camera_arg(camera)})
     expected = ref["ch_residual_to_accumulate"]
-    # r = I_K - I_F: a difference of values up to 255
-    assert_fields(out["ch_residual_to_accumulate"], expected, "ch_residual_to_accumulate",
-                  atol={"r": POINT_RTOL * 255})
+    assert_fields(out["ch_residual_to_accumulate"], expected, "ch_residual_to_accumulate")
 
 
 def test_residual_inputs_cover_good_bad_and_both_huber_branches(camera, frame, keypoints):
