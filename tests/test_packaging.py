@@ -43,7 +43,19 @@ def test_every_python_package_under_host_is_listed():
             found.add("lsdflow." + ".".join(rel.parts))
     assert found - listed == set(), "add these packages to [tool.setuptools] packages"
     for name in listed:
-        assert (_package_folder(name) / "__init__.py").is_file(), f"{name}: no __init__.py"
+        folder = _package_folder(name)
+        data_only = name.startswith("lsdflow.kernels.")
+        assert folder.is_dir() and (data_only or (folder / "__init__.py").is_file()), \
+            f"{name}: {folder} is not a package folder"
+
+
+def test_every_kernel_folder_is_listed_as_a_data_package():
+    listed = set(SETUPTOOLS["packages"])
+    for folder in (REPO_ROOT / "kernels").rglob("*"):
+        if folder.is_dir() and folder.name != "__pycache__":
+            rel = folder.relative_to(REPO_ROOT / "kernels")
+            name = "lsdflow.kernels." + ".".join(rel.parts)
+            assert name in listed, f"kernels/{rel.as_posix()}: add {name} to [tool.setuptools] packages"
 
 
 def test_every_folder_with_python_modules_is_a_package():
@@ -54,9 +66,12 @@ def test_every_folder_with_python_modules_is_a_package():
             f"{py.parent} holds {py.name} but no __init__.py: it would be left out of the wheel"
 
 
-def _package_data_matches(package: str, root: Path) -> set[Path]:
-    # setuptools expands the globs like glob.glob: '*' does not cross a '/'
-    return {p for g in SETUPTOOLS["package-data"][package] for p in root.glob(g) if p.is_file()}
+def _package_data_matches(root: Path) -> set[Path]:
+    """Files under ``root`` that the package-data globs ship: each listed package's folder,
+    its own files only (setuptools expands the globs like glob.glob, per package)."""
+    globs = SETUPTOOLS["package-data"]["*"]
+    folders = {_package_folder(n) for n in SETUPTOOLS["packages"]}
+    return {p for f in folders if f.is_relative_to(root) for g in globs for p in f.glob(g) if p.is_file()}
 
 
 def _data_files(root: Path) -> set[Path]:
@@ -66,14 +81,14 @@ def _data_files(root: Path) -> set[Path]:
 
 def test_package_data_globs_cover_every_kernel_source():
     root = REPO_ROOT / "kernels"
-    missing = _data_files(root) - _package_data_matches("lsdflow.kernels", root)
+    missing = _data_files(root) - _package_data_matches(root)
     assert not missing, f"not shipped in the wheel (extend package-data): {sorted(missing)}"
     assert any(p.suffix == ".cl" for p in _data_files(root))
 
 
 def test_package_data_globs_cover_every_tuning_file():
     root = REPO_ROOT / "tuning"
-    shipped = _package_data_matches("lsdflow.tuning", root)
+    shipped = _package_data_matches(root)
     missing = {p for p in _data_files(root) if p.suffix == ".json"} - shipped
     assert not missing, f"not shipped in the wheel (extend package-data): {sorted(missing)}"
 
