@@ -12,8 +12,9 @@ What lives here
   keypoint-check rules, random stereo codes, observed inverse depths near the truth.
 * :func:`Patch`, :func:`place`: crafted 5x5 neighbourhoods written into a map_px image, so the
   window stages' branches are hit at known pixels.
-* :func:`assert_px`: per-pixel comparison (ints exactly, floats within POINT_RTOL), naming the
-  pixel (y, x) and both values.
+* :func:`assert_px`: per-pixel comparison, bit for bit (kernels and references do the same
+  float32 operations in the same order, FP_CONTRACT OFF), naming the pixel (y, x), both values
+  and their bits.
 """
 from __future__ import annotations
 
@@ -31,12 +32,9 @@ from lsdflow.mapping.params import MAPPING_PARAMS
 from lsdflow.mapping.types import POINT, from_blocks, records_to_hyp, to_blocks
 from lsdflow.reference.mapping.integrate import map_integrate
 
-f32 = np.float32
+from bitexact import assert_bitexact
 
-#: kernels and references do the same float32 operations in the same order (FP_CONTRACT OFF):
-#: on PoCL they agree bit for bit (measured); 1e-6 leaves room for a device whose divisions are
-#: not correctly rounded (OpenCL allows 2.5 ulp) over the few dependent operations of a pixel.
-POINT_RTOL = 1e-6
+f32 = np.float32
 
 #: channel -> element struct name (for from_blocks)
 STRUCT = {name: struct for name, _, _, struct, _ in CHANNELS}
@@ -123,27 +121,14 @@ def leaf(a: np.ndarray, path: str) -> np.ndarray:
     return a
 
 
-def assert_px(actual: np.ndarray, expected: np.ndarray, what: str, row0: int = 0,
-              rtol: float = POINT_RTOL) -> None:
-    """(rows, W) structured arrays: int fields exactly, float fields within ``rtol`` (NaN equal).
+def assert_px(actual: np.ndarray, expected: np.ndarray, what: str, row0: int = 0) -> None:
+    """(rows, W) structured arrays equal bit for bit in every field (tests/bitexact.py).
 
-    The message names the pixel (y, x) (y offset by ``row0``) and both values.
+    The message names the pixel (y, x) (y offset by ``row0``), both values and their bits.
     """
-    assert actual.shape == expected.shape, f"{what}: shape {actual.shape} != {expected.shape}"
-    for path in _leaves(expected.dtype):
-        a, e = leaf(actual, path), leaf(expected, path)
-        if e.dtype.kind == "f":
-            a64, e64 = a.astype(np.float64), e.astype(np.float64)
-            with np.errstate(invalid="ignore"):
-                ok = (a64 == e64) | (np.isnan(a64) & np.isnan(e64)) | (np.abs(a64 - e64) <= rtol * np.abs(e64))
-        else:
-            ok = a == e
-        bad = np.argwhere(~ok)
-        if bad.size:
-            rows = [f"  (y {y + row0}, x {x}) actual {a[y, x]!r} expected {e[y, x]!r}"
-                    for y, x in bad[:8]]
-            raise AssertionError(f"{what}.{path}: {len(bad)} of {a.size} pixels differ:\n"
-                                 + "\n".join(rows))
+    width = expected.shape[1] if expected.ndim == 2 else 1
+    assert_bitexact(actual, expected, what,
+                    where=lambda i: f"(y {row0 + i // width}, x {i % width})")
 
 
 def compare_run(run: StageRun, channel: str, expected: np.ndarray, what: str) -> None:

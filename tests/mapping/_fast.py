@@ -12,8 +12,8 @@ What lives here
 * :func:`fast_chain`: what every fast-part channel carries for a list of jobs, according to the
   references (groups of ``fast_unroll`` lanes with padding lanes and end markers, as the kernels
   pack them).
-* :func:`assert_same`: structured arrays equal field by field, floats BIT FOR BIT (NaN equals
-  NaN), with a message naming the element, the field and both values.
+* :func:`assert_same`: structured arrays equal field by field, floats BIT FOR BIT (NaN payloads
+  and -0.0 count), with a message naming the element, the field, both values and their bits.
 """
 from __future__ import annotations
 
@@ -31,6 +31,8 @@ from lsdflow.reference.mapping.fetch import map_fetch
 from lsdflow.reference.mapping.generate import map_generate
 from lsdflow.reference.mapping.lpu import map_lpu
 from lsdflow.reference.mapping.subpixel import map_interp_cache, map_subpixel
+
+from bitexact import assert_bitexact
 
 f32 = np.float32
 
@@ -289,29 +291,8 @@ def rows_of_band(y: np.ndarray, height: int, compute_units: int) -> list[np.ndar
 
 
 # ---------------------------------------------------------------------------- assertions ----
-def _bits_equal(a: np.ndarray, e: np.ndarray) -> np.ndarray:
-    if a.dtype.kind == "f":
-        return (a.view(np.uint32) == e.view(np.uint32)) | (np.isnan(a) & np.isnan(e))
-    return a == e
-
-
 def assert_same(actual: np.ndarray, expected: np.ndarray, what: str, limit: int = 6) -> None:
-    """Structured arrays equal in length and in every field (floats bit for bit; NaN == NaN)."""
+    """Structured arrays equal in length and in every field, floats bit for bit (NaN payloads
+    and -0.0 included; tests/bitexact.py names the element, both values and their bits)."""
     assert len(actual) == len(expected), f"{what}: {len(actual)} elements, expected {len(expected)}"
-    assert actual.dtype == expected.dtype, f"{what}: dtype {actual.dtype} != {expected.dtype}"
-
-    def walk(a: np.ndarray, e: np.ndarray, prefix: str) -> None:
-        for f in e.dtype.names:
-            if e.dtype[f].names:
-                walk(a[f], e[f], f"{prefix}{f}.")
-                continue
-            av, ev = a[f].reshape(len(a), -1), e[f].reshape(len(e), -1)
-            bad = np.argwhere(~_bits_equal(av, ev))
-            if len(bad):
-                rows = "\n".join(f"  element {i} lane {l}: actual {av[i, l]!r}"
-                                 f" expected {ev[i, l]!r}" for i, l in bad[:limit])
-                more = f"\n  ... and {len(bad) - limit} more" if len(bad) > limit else ""
-                raise AssertionError(f"{what}.{prefix}{f}: {len(bad)} of {av.size} differ:\n"
-                                     f"{rows}{more}")
-
-    walk(actual, expected, "")
+    assert_bitexact(actual, expected, what, where=lambda i: f"element {i}", limit=limit)

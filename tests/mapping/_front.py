@@ -7,7 +7,7 @@
   (``lsdflow.mapping.graph.stage_graph``; FIFOs written with ``host_write``, drained with
   ``host_read``, counters checked with ``Fifos.check``); returns per-CU output arrays.
 * :func:`assert_fields`: field-by-field comparison of structured arrays whose failure message names
-  the pixel (y, x) and both values; floats bit for bit unless a tolerance is given.
+  the pixel (y, x), both values and their bits; floats bit for bit.
 * :func:`device_buffer`: a read-only copy of a host array.
 """
 from __future__ import annotations
@@ -21,6 +21,8 @@ from lsdflow.mapping.graph import stage_graph
 from lsdflow.mapping.layout import band_rows, bands
 from lsdflow.mapping.params import MAPPING_PARAMS
 from lsdflow.mapping.types import from_blocks, to_blocks
+
+from bitexact import assert_bitexact
 
 
 def stage_program(runtime, stage: str, unroll: int, compute_units: int, fixed_point: int = 0,
@@ -79,44 +81,14 @@ def unblock(blocks: np.ndarray, struct: str, unroll: int) -> np.ndarray:
     return from_blocks(blocks, struct, unroll)
 
 
-def _leaves(a: np.ndarray, prefix: str = ""):
-    for name in a.dtype.names:
-        if a.dtype[name].names:
-            yield from _leaves(a[name], f"{prefix}{name}.")
-        else:
-            yield f"{prefix}{name}", a[name]
-
-
-def _same_bits(a: np.ndarray, e: np.ndarray) -> np.ndarray:
-    if a.dtype.kind == "f":
-        return a.view(np.uint32) == e.view(np.uint32)
-    return a == e
-
-
 def assert_fields(actual: np.ndarray, expected: np.ndarray, what: str, where,
-                  float_rtol: Mapping[str, float] | None = None, limit: int = 6) -> None:
-    """Every (nested) field of two structured arrays equal: ints exactly, floats bit for bit, or
-    within ``float_rtol[field]`` (relative, with NaN == NaN) for the fields listed there.
+                  limit: int = 6) -> None:
+    """Every (nested) field of two structured arrays equal: ints exactly, floats bit for bit
+    (NaN payloads and -0.0 included; tests/bitexact.py).
 
     ``where(i)`` names element ``i`` (e.g. its pixel) in the failure message.
     """
-    assert actual.shape == expected.shape, f"{what}: {actual.shape} elements, expected {expected.shape}"
-    problems = []
-    for (name, a), (_, e) in zip(_leaves(actual), _leaves(expected)):
-        a2, e2 = a.reshape(len(a), -1), e.reshape(len(e), -1)
-        rtol = (float_rtol or {}).get(name)
-        if rtol is not None:
-            with np.errstate(invalid="ignore"):
-                ok = ((np.abs(a2.astype(np.float64) - e2) <= rtol * np.abs(e2.astype(np.float64)))
-                      | (np.isnan(a2) & np.isnan(e2)) | (a2 == e2))
-        else:
-            ok = _same_bits(a2, e2)
-        bad = np.flatnonzero(~ok.all(axis=1))
-        for i in bad[:limit]:
-            problems.append(f"  {name} at {where(i)}: kernel {a[i]!r}, reference {e[i]!r}")
-        if len(bad) > limit:
-            problems.append(f"  {name}: ... {len(bad) - limit} more")
-    assert not problems, f"{what}: kernel and reference differ:\n" + "\n".join(problems)
+    assert_bitexact(actual, expected, what, where=where, limit=limit)
 
 
 def pixel_namer(r0: int, width: int):

@@ -10,9 +10,9 @@ match per scan pixel:
   refinement (also only because refinement raised the error), ambiguous (non-adjacent second),
   an adjacent or absent second best, every sub-pixel case, vertical epipolar lines.
 Compute unit c gets the blocks of its rows at depth 1 and the matches of the scan pixels among
-them, in row-major order (lane order within a block). Codes and every integer agree exactly;
-rho and var_obs (divisions and a square root) within 1e-6 relative on any device and bit for bit
-on PoCL (correctly rounded division and sqrt), which a separate test checks.
+them, in row-major order (lane order within a block). Every field agrees bit for bit, rho and
+var_obs (divisions and a square root) included: PoCL's division and sqrt are correctly rounded
+and the kernel does the reference's float32 operations in the same order.
 """
 from __future__ import annotations
 
@@ -171,13 +171,6 @@ def _run(runtime, update, epl, match_img, cu, unroll):
             for (r0, r1), o in zip(rows, out["ch_depth_to_integrate"])]
 
 
-def _close(actual: np.ndarray, expected: np.ndarray, what: str, rtol: float = 1e-6) -> None:
-    a, e = actual.astype(np.float64), expected.astype(np.float64)
-    bad = np.flatnonzero(~((np.abs(a - e) <= rtol * np.abs(e)) | (a == e)))
-    assert not len(bad), (f"{what}: {len(bad)} differ, e.g. element {bad[0]}: {a[bad[0]]!r}"
-                          f" vs {e[bad[0]]!r}")
-
-
 @pytest.mark.parametrize("cu", [1, 2])
 @pytest.mark.parametrize("unroll", [1, 8])
 def test_depth_matches_reference(runtime, update, inputs, unroll, cu):
@@ -187,20 +180,9 @@ def test_depth_matches_reference(runtime, update, inputs, unroll, cu):
     for r0, r1, got in _run(runtime, update, epl, match_img, cu, unroll):
         want = expected[r0:r1].reshape(-1)
         what = f"rows [{r0}, {r1}) (element i is pixel (y, x) = ({r0} + i // {w}, i % {w}))"
-        floats = ("rho", "var_obs")
-        exact = [f for f in want.dtype.names if f not in floats]
-        assert_same(got[exact], want[exact], what)
-        for f in floats:
-            _close(got[f], want[f], f"{what}.{f}")
-
-
-def test_depth_is_bit_identical_to_the_reference_on_pocl(runtime, update, inputs):
-    if "portable computing language" not in runtime.device.platform.name.lower():
-        pytest.skip("bit identity needs correctly rounded division and sqrt (PoCL's)")
-    epl, match_img, _ = inputs
-    expected = map_depth(epl, scan_matches(epl, match_img), update)
-    for r0, r1, got in _run(runtime, update, epl, match_img, 2, 8):
-        assert_same(got, expected[r0:r1].reshape(-1), f"rows [{r0}, {r1})")
+        # every field bit for bit, rho and var_obs included (PoCL's division and sqrt are
+        # correctly rounded, and the kernel does the reference's float32 operations in order)
+        assert_same(got, want, what)
 
 
 def test_depth_consumes_one_match_per_scan_lane_in_lane_order(runtime, update, inputs):

@@ -3,8 +3,8 @@
 The host writes each compute unit's depth-1 rows of map_checked blocks and drains its two
 outputs: the map_epl blocks (same rows) and the job stream (one job per CODE_SCAN pixel of those
 rows in row-major order, then one all-zero end job). Codes must agree exactly and the job stream
-bit for bit (every field; n exactly); the epl floats are held to POINT_RTOL (measured: bit for
-bit on PoCL). The keyframe samples go through map_interp_cache, so MAP_FIXED_POINT is a
+bit for bit (every field; n exactly); the epl floats bit for bit too (the same float32
+operations in the same order, FP_CONTRACT OFF). The keyframe samples go through map_interp_cache, so MAP_FIXED_POINT is a
 parameter too (float cache, or Q8.8).
 
 Inputs (each a map_checked image, an update and a keyframe image):
@@ -42,9 +42,6 @@ from ._front import (assert_fields, cu_blocks, cu_rows, device_buffer, pixel_nam
                      stage_program, unblock)
 from .conftest import to_q88, tracking_flags, update_for
 
-POINT_RTOL = 1e-6
-EPL_FLOATS = {f: POINT_RTOL for f in ("epx", "epy", "lambda", "epl_length", "sx", "sy",
-                                      "grad_along")}
 CW, CH = 96, 64
 CAMERA = Camera(CW, CH, 80.0, 80.0, 47.5, 31.5)
 
@@ -197,7 +194,7 @@ def test_epipolar_matches_reference_per_compute_unit(runtime, inputs, name, unro
     expected = reference_per_cu(checked, u, img, cu, fixed_point)
     for c, ((r0, r1), (epl, jobs)) in enumerate(zip(cu_rows(h, cu, DEPTH_OBSERVE), expected)):
         where = f"{name}: CU {c} rows [{r0}, {r1})"
-        assert_fields(got_epl[c], epl, f"{where} epl", pixel_namer(r0, w), float_rtol=EPL_FLOATS)
+        assert_fields(got_epl[c], epl, f"{where} epl", pixel_namer(r0, w))
         scan = np.flatnonzero(epl["code"] == CODE_SCAN)
         pixels = [f"y={r0 + int(i) // w}, x={int(i) % w}" for i in scan]
         stream = np.concatenate([jobs, np.zeros(1, MAP_JOB)])

@@ -6,7 +6,8 @@ crafted 5x5 neighbourhoods (tests/mapping/_back.py Patch) for every rule: V = 30
 and the first cells outside it, the border ranges x, y in {2, 3, w-3 / h-3, w-2 / h-2} and
 windows across the compute units' band edge. Each compute unit gets its band's rows at depth 1
 and emits its rows at depth 2 (two rows of halo at each inner band edge); every emitted row must
-equal the whole-image reference, ints exactly, floats within POINT_RTOL (bit for bit on PoCL).
+equal the whole-image reference bit for bit in every field (same float32 operations in the
+same order, FP_CONTRACT OFF).
 """
 from __future__ import annotations
 

@@ -4,8 +4,8 @@ Inputs: the conftest's keyframe state turned into realistic observations (tests/
 realistic_obs) with crafted pixels for every action x code combination written over the first
 pixels of row 5: the validity cap, the skip increment (L < 3, L < 1.5, both parities, both
 increment bases), the MAX_VAR removals, UNZERO of created and fused inverse depths. Each
-compute unit gets its band's rows at depth 1 through the emulated FIFO; decisions must agree
-exactly, floats within POINT_RTOL (bit for bit on PoCL).
+compute unit gets its band's rows at depth 1 through the emulated FIFO; every field must agree
+bit for bit (same float32 operations in the same order, FP_CONTRACT OFF).
 """
 from __future__ import annotations
 

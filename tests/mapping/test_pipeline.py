@@ -13,7 +13,10 @@ MAP_CU {1, 2, 3}, MAP_FIXED_POINT {0, 1} and MAP_GATHER {0, 1} occurs, not the f
 
 Also: the result does not depend on MAP_CU; tracking flags on / off; the observe / fill /
 regularise switches; the fast-part FIFOs growing after an overflow (rerun, heat map counted
-once); the heat map accumulating over updates; aliasing and image-size errors.
+once); the heat map accumulating over updates; aliasing and image-size errors; the whole
+keyframe change (propagate, filter passes, scale) byte for byte against the reference chain at
+design points like an update's (KF_CASES: both variants, every MAP_CU, unroll, fixed point and
+gather value).
 """
 from __future__ import annotations
 
@@ -38,6 +41,8 @@ from lsdflow.reference.mapping import update as reference_update
 from lsdflow.reference.mapping.lifecycle import map_propagate, map_scale
 
 from .conftest import H, W, to_q88, tracking_flags, update_for
+
+from bitexact import assert_bitexact
 
 #: (MAP_UNROLL, MAP_FAST_UNROLL, MAP_CU, MAP_FIXED_POINT, MAP_GATHER): each value of each
 #: parameter occurs. The other tests reuse these and DEFAULT, so that few programs are built
@@ -105,21 +110,19 @@ def run_update(runtime, pipe: MappingPipeline, dev: Device, records: np.ndarray,
     return Run(pipe.read_records(rout), d, v, pipe.read_heat(), res)
 
 
+def _pixel(i: int) -> str:
+    return f"(y {i // W}, x {i % W})"
+
+
 def assert_records_equal(actual: np.ndarray, expected: np.ndarray, what: str) -> None:
-    for f in MAP_RECORD.names:
-        a, e = actual[f], expected[f]
-        same = (a.view(np.uint32) == e.view(np.uint32)) if a.dtype.kind == "f" else (a == e)
-        bad = np.argwhere(~same)
-        assert bad.size == 0, (f"{what}: records.{f} differs at {len(bad)} pixels, first (y, x) "
-                               f"{bad[:4].tolist()}: {a[tuple(bad[0])]!r} vs {e[tuple(bad[0])]!r}")
+    assert_bitexact(actual.reshape(-1), expected.reshape(-1), f"{what}: records", where=_pixel)
     assert actual.tobytes() == expected.tobytes(), f"{what}: records differ byte for byte"
 
 
 def assert_image_equal(actual: np.ndarray, expected: np.ndarray, what: str) -> None:
-    a, e = np.asarray(actual).reshape(H, W), np.asarray(expected).reshape(H, W)
-    bad = np.argwhere(a.view(np.uint32) != e.view(np.uint32))
-    assert bad.size == 0, (f"{what} differs at {len(bad)} pixels, first (y, x) {bad[:4].tolist()}: "
-                           f"{a[tuple(bad[0])]!r} vs {e[tuple(bad[0])]!r}")
+    a, e = np.asarray(actual).reshape(-1), np.asarray(expected).reshape(-1)
+    assert a.size == e.size == H * W, f"{what}: {a.size} pixels, expected {H * W}"
+    assert_bitexact(a, e, what, where=_pixel)
 
 
 def assert_stats_equal(res: MapUpdateResult, ref: dict, what: str) -> None:
@@ -379,13 +382,38 @@ def test_width_above_the_row_buffers_is_an_input_error(runtime, width, max_width
 
 
 # ----------------------------------------------------------------------- keyframe change ----
+#: (setting, variant, with_flags, normalize) of the keyframe changes compared with the reference
+#: chain. One design point runs all four (flags, normalisation) cases; the others run the case
+#: with every pass (tracking flags, normalisation: propagate, two filter passes, scale, a third
+#: pass) so that, as for an update, both variants, MAP_CU 1 / 2 / 3, MAP_UNROLL and
+#: MAP_FAST_UNROLL 1 / 8 / 16, MAP_FIXED_POINT 0 / 1 and MAP_GATHER 0 / 1 all occur, and
+#: dataflow and fused meet at one setting.
+KF_DEFAULT = (16, 1, 2, 1, 0)
+KF_CASES = ([(KF_DEFAULT, "dataflow", f, n) for f in (False, True) for n in (False, True)]
+            + [(KF_DEFAULT, "fused", True, True), ((1, 1, 1, 0, 0), "dataflow", True, True),
+               ((8, 16, 2, 1, 1), "fused", True, True), ((8, 8, 3, 0, 1), "fused", True, True)])
+
+
+def _kf_case_id(case) -> str:
+    setting, variant, with_flags, normalize = case
+    return (f"{_setting_id(setting)}-{variant}-{'flags' if with_flags else 'photometric'}-"
+            f"{'normalised' if normalize else 'metric'}")
+
+
 @pytest.fixture(scope="module")
 def keyframe_change(runtime, pair):
-    """A DepthMap (fixed-point caches) and the two keyframes' pyramids."""
-    dm = DepthMap(runtime, pair.camera, _params((16, 1, 2, 1, 0), "dataflow"))
+    """(the two keyframes' pyramids, with Q8.8 levels), and a DepthMap per (setting, variant)."""
     old = FramePyramid(runtime, pair.camera, fixed_point=True).load(pair.kf_image)
     new = FramePyramid(runtime, pair.camera, fixed_point=True).load(pair.ref_image)
-    return dm, old, new
+    maps: dict = {}
+
+    def depth_map(setting, variant: str) -> DepthMap:
+        key = (tuple(setting), variant)
+        if key not in maps:
+            maps[key] = DepthMap(runtime, pair.camera, _params(setting, variant))
+        return maps[key]
+
+    return old, new, depth_map
 
 
 def _filter_pass(pair, records, image, cache, band, **switches) -> dict:
@@ -394,11 +422,11 @@ def _filter_pass(pair, records, image, cache, band, **switches) -> dict:
 
 
 def reference_keyframe_change(pair, state, old_pyr, new_pyr, band, frame_to_old, flags,
-                              normalize: bool) -> tuple[dict, float]:
+                              normalize: bool, fixed_point: bool = True) -> tuple[dict, float]:
     """propagate -> regularise with occlusion removal -> fill + regularise -> scale -> pack."""
     old_image, new_image = old_pyr.host_image(0), new_pyr.host_image(0)
     new_mg = new_pyr.to_host(new_pyr.max_gradient(0), 0)
-    cache = new_pyr.host_fixed(0)
+    cache = new_pyr.host_fixed(0) if fixed_point else new_image
     u = MapLifecycle.propagation_update(pair.camera, frame_to_old.inverse(), flags is not None)
     rec = map_propagate(state, old_image, new_image, new_mg, u, flags)
     out = _filter_pass(pair, rec, new_image, cache, band, fill=False, regularize=True,
@@ -414,20 +442,43 @@ def reference_keyframe_change(pair, state, old_pyr, new_pyr, band, frame_to_old,
     return out, scale
 
 
-@pytest.mark.parametrize("normalize", [False, True], ids=["metric", "normalised"])
-@pytest.mark.parametrize("with_flags", [False, True], ids=["photometric", "flags"])
+@pytest.fixture(scope="module")
+def kf_reference(pair, state, keyframe_change):
+    """reference_keyframe_change per (MAP_CU, fixed point, flags, normalise), cached: it does not
+    depend on the variant or the unrolls."""
+    old_pyr, new_pyr, _ = keyframe_change
+    cache: dict = {}
+
+    def get(cu: int, fixed_point: bool, with_flags: bool, normalize: bool):
+        k = (cu, fixed_point, with_flags, normalize)
+        if k not in cache:
+            flags = tracking_flags(pair) if with_flags else None
+            frame_to_old = pair.kf_pose.inverse() @ pair.ref_pose
+            cache[k] = reference_keyframe_change(pair, state, old_pyr, new_pyr, bands(H, cu),
+                                                 frame_to_old, flags, normalize, fixed_point)
+        return cache[k]
+
+    return get
+
+
+@pytest.mark.parametrize("case", KF_CASES, ids=_kf_case_id)
 def test_keyframe_change_matches_reference_chain(exact, runtime, pair, state, keyframe_change,
-                                                 with_flags, normalize):
-    dm, old_pyr, new_pyr = keyframe_change
+                                                 kf_reference, case):
+    """The whole keyframe change byte for byte: records, tracking depth, statistics and the
+    scale factor, at the design points of KF_CASES."""
+    setting, variant, with_flags, normalize = case
+    old_pyr, new_pyr, depth_map = keyframe_change
+    dm = depth_map(setting, variant)
     dm.keyframe = KeyframeState(0, 0, 0.0, old_pyr, Sim3())
     cl.enqueue_copy(runtime.queue, dm.current, state, is_blocking=True)
     flags = tracking_flags(pair) if with_flags else None
     frame_to_old = pair.kf_pose.inverse() @ pair.ref_pose
     new = KeyframeState(1, 3, 0.1, new_pyr, Sim3.from_se3(pair.ref_pose))
     scale, passes = dm.create_keyframe(new, frame_to_old, flags, normalize_scale=normalize)
-    want, want_scale = reference_keyframe_change(pair, state, old_pyr, new_pyr, dm.pipe.band,
-                                                 frame_to_old, flags, normalize)
-    what = f"keyframe change (flags={with_flags}, normalise={normalize})"
+    assert np.array_equal(dm.pipe.band, bands(H, dm.pipe.compute_units))
+    want, want_scale = kf_reference(dm.pipe.compute_units, dm.pipe.fixed_point, with_flags,
+                                    normalize)
+    what = f"keyframe change ({_kf_case_id(case)})"
     assert dm.keyframe is new
     assert scale == want_scale, f"{what}: scale {scale!r} vs {want_scale!r}"
     assert len(passes) == (3 if normalize else 2)

@@ -5,8 +5,8 @@ Input: the fill reference's output for the conftest's keyframe with crafted neig
 and that do not (farther), occlusion majority and tie, removal taking precedence over
 occlusion, an invalid centre, distance weights, the border ranges x, y in {1, 2, w-3 / h-3,
 w-2 / h-2} and windows across the band edge. Each compute unit gets its band's rows at depth 2
-and emits its own rows (depth 3); ints must agree exactly, floats within POINT_RTOL (bit for
-bit on PoCL). Parametrised over regularisation off / on / on with occlusion removal.
+and emits its own rows (depth 3); every field must agree bit for bit (same float32 operations
+in the same order, FP_CONTRACT OFF). Parametrised over regularisation off / on / on with occlusion removal.
 """
 from __future__ import annotations
 
