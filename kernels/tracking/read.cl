@@ -14,19 +14,7 @@
  * Parameters: TRACK_UNROLL, TRACK_CU (kernels/tracking/params.h)
  */
 #include "tracking/channels.h"
-
-static inline void track_read_block(__global const float *restrict xyzd,
-                                    __global const float *restrict iv, track_point *p,
-                                    track_attr *a)
-{
-    p->x = VLOAD(xyzd);
-    p->y = VLOAD(xyzd + TRACK_UNROLL);
-    p->z = VLOAD(xyzd + 2 * TRACK_UNROLL);
-    p->idepth = VLOAD(xyzd + 3 * TRACK_UNROLL);
-    a->intensity = VLOAD(iv);
-    a->var = VLOAD(iv + TRACK_UNROLL);
-    a->idepth = p->idepth;
-}
+#include "tracking/read.h"
 
 #ifndef LSD_FUNCTIONS_ONLY
 STAGE_KERNEL void track_read(__global const float *restrict kp_xyzd,
