@@ -6,7 +6,8 @@ What is compared
   3x3 max-gradient of every level.
 * :class:`TrackingReference`: the inverse-depth/variance pyramid, the keypoints of levels 1..4 in
   the tracking core's blocked layout (decoded with ``from_block_layout``), their pixel indices,
-  the zeroed padding slots after the last keypoint, and ``mean_idepth``.
+  the zeroed padding slots after the last keypoint, and ``mean_idepth``; the keypoints in three
+  blocked layouts (LAYOUTS: compute units x unroll).
 
 Inputs: a 640x480 synthetic render (lsdflow.synth, textured room with exact depth) and seeded random
 images (full-range noise, other sizes, hand-made inverse depths with invalid and zero pixels).
@@ -31,21 +32,22 @@ from lsdflow.pyramid import FramePyramid, TrackingReference
 from lsdflow.reference import pyramid as ref
 from lsdflow.tracking.pipeline import from_block_layout
 
+from bitexact import assert_bitexact
+
 LEVELS = 5
 TRACKING_LEVELS = (1, 2, 3, 4)
 COMPUTE_UNITS = 2
 UNROLL = 16
+#: (compute units, unroll) of the keypoints' blocked layout: the default, scalar lanes on one
+#: compute unit, and an odd number of compute units with narrow vectors
+LAYOUTS = [(COMPUTE_UNITS, UNROLL), (1, 1), (3, 4)]
 
 
 # ----------------------------------------------------------------------------------- helpers ----
 def assert_same(actual: np.ndarray, expected: np.ndarray, what: str) -> None:
-    """Bit-for-bit equal (shape and dtype too); the message gives the count and first mismatch."""
-    actual, expected = np.asarray(actual), np.asarray(expected)
-    assert actual.shape == expected.shape, f"{what}: shape {actual.shape} != {expected.shape}"
-    assert actual.dtype == expected.dtype, f"{what}: dtype {actual.dtype} != {expected.dtype}"
-    bad = np.argwhere(actual != expected)
-    assert bad.size == 0, (f"{what}: {len(bad)} of {actual.size} elements differ, first at "
-                           f"{tuple(bad[0])}: {actual[tuple(bad[0])]!r} != {expected[tuple(bad[0])]!r}")
+    """Bit-for-bit equal (shape and dtype too; floats as bit patterns, so -0.0 and NaN payloads
+    count); the message gives the count, the first mismatches, both values and their bits."""
+    assert_bitexact(actual, expected, what)
 
 
 def read_buffer(rt: Runtime, buf: cl.Buffer, dtype=np.float32) -> np.ndarray:
@@ -265,15 +267,16 @@ def test_idepth_pyramid_of_random_input_with_invalid_pixels(rt, random_reference
 
 
 def check_keypoints(rt: Runtime, tref: TrackingReference, level: int, idepth: np.ndarray,
-                    var: np.ndarray, image: np.ndarray) -> int:
+                    var: np.ndarray, image: np.ndarray, compute_units: int = COMPUTE_UNITS,
+                    unroll: int = UNROLL) -> int:
     """Compare one level's device keypoints (blocked layout, pixels, padding) with the reference."""
     kp = tref.level(level)
     xyzd, iv, pixel = ref.keypoints(idepth, var, image, tref.cameras[level])
     assert kp.n == len(xyzd), f"level {level}: {kp.n} keypoints, reference {len(xyzd)}"
-    assert (kp.level, kp.compute_units, kp.unroll) == (level, COMPUTE_UNITS, UNROLL)
-    assert kp.n_slots >= kp.n and kp.n_slots % (COMPUTE_UNITS * UNROLL) == 0
-    cols_xyzd = from_block_layout(read_buffer(rt, kp.xyzd), 4, UNROLL)
-    cols_iv = from_block_layout(read_buffer(rt, kp.iv), 2, UNROLL)
+    assert (kp.level, kp.compute_units, kp.unroll) == (level, compute_units, unroll)
+    assert kp.n_slots >= kp.n and kp.n_slots % (compute_units * unroll) == 0
+    cols_xyzd = from_block_layout(read_buffer(rt, kp.xyzd), 4, unroll)
+    cols_iv = from_block_layout(read_buffer(rt, kp.iv), 2, unroll)
     assert len(cols_xyzd) == len(cols_iv) >= kp.n_slots
     assert_same(cols_xyzd[:kp.n], xyzd, f"level {level} xyzd")
     assert_same(cols_iv[:kp.n], iv, f"level {level} intensity/var")
@@ -284,12 +287,16 @@ def check_keypoints(rt: Runtime, tref: TrackingReference, level: int, idepth: np
     return kp.n
 
 
-def test_keypoints_per_level_equal_the_reference_in_blocked_layout(rt, render_reference):
-    expected = reference_levels(render_reference.idepth0_host, render_reference.var0_host)
-    images = ref.image_pyramid(render_reference.pyramid.host_image(0), LEVELS)
-    counts = [check_keypoints(rt, render_reference, level, *expected[level], images[level])
+@pytest.mark.parametrize("cu, unroll", LAYOUTS, ids=lambda v: str(v))
+def test_keypoints_per_level_equal_the_reference_in_blocked_layout(rt, render, render_pyramid,
+                                                                   render_reference, cu, unroll):
+    tref = (render_reference if (cu, unroll) == (COMPUTE_UNITS, UNROLL)
+            else TrackingReference.from_depth(rt, render_pyramid, render[2], cu, unroll))
+    expected = reference_levels(tref.idepth0_host, tref.var0_host)
+    images = ref.image_pyramid(tref.pyramid.host_image(0), LEVELS)
+    counts = [check_keypoints(rt, tref, level, *expected[level], images[level], cu, unroll)
               for level in TRACKING_LEVELS]
-    assert sorted(render_reference.keypoints) == list(TRACKING_LEVELS)
+    assert sorted(tref.keypoints) == list(TRACKING_LEVELS)
     assert counts == sorted(counts, reverse=True) and counts[-1] > 100, counts
 
 
