@@ -1,4 +1,7 @@
-"""SE(3) frame tracking: the Levenberg-Marquardt loop over pyramid levels (facts 4.6-4.7).
+"""Direct alignment: ONE Levenberg-Marquardt loop over pyramid levels (facts 4.6-4.7, 5) for
+SE(3) frame tracking (:class:`SE3Tracker`) and Sim(3) keyframe-to-keyframe alignment
+(:class:`Sim3Tracker`); :func:`levenberg_marquardt` is parameterised by the group
+(:class:`LMGroup`: tangent dimension, exp applied on the left, divergence rules) and the settings.
 
 The host keeps the control; every residual evaluation is one pass of the tracking core
 (:class:`DeviceEvaluator`) or of its NumPy reference (:class:`ReferenceEvaluator`, used by the
@@ -19,18 +22,24 @@ Loop, per level l = 4 .. 1 (facts 4.6), with T the pose keyframe -> frame:
 
 Good/bad counts, usage and the per-keypoint good flags (refPixelWasGood, at level 1) come from
 the LAST evaluation, which may belong to a rejected step, exactly as in LSD-SLAM.
+
+Sim(3) differs only in its data (facts 5): 7 tangent entries (v, w, sigma), the Sim(3) core's
+normal equations normalised by the photometric plus depth residual count, up to 5, 20, 50, 100,
+100 iterations on levels 0..4 (no level-4 override), divergence below 0.5 % of the level's pixels
+or 10 points, and a step with delta.delta outside [0, 1) diverges. The caller picks the levels
+(the constraint search runs 4..3, then 2, then 1: host/sim3/align.py).
 """
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Callable, Protocol
 
 import numpy as np
 import pyopencl as cl
 
 from . import constants as C
-from .lie import SE3
+from .lie import SE3, Sim3
 from .tracking.pipeline import TrackingPipeline, TrackResult
 from .tracking.types import FLAG_GOOD, FLAG_IN_BOUNDS
 
@@ -155,82 +164,216 @@ class TrackOutcome:
         return self.last_residual / self.usage if self.usage > 0 else self.last_residual
 
 
+@dataclass(frozen=True)
+class LMGroup:
+    """What the LM loop needs to know of the group it optimises over (SE(3) or Sim(3)).
+
+    ``exp`` maps a tangent step of ``dim`` entries to a group element; the loop applies it on the
+    LEFT, T <- exp(delta) T (facts, notation). An evaluation diverges when fewer than
+    ``min_in_fraction`` of the level's pixels (or fewer than ``min_in_abs`` points) are in
+    bounds, or its error is not finite. ``max_step_sq``: a step with delta.delta not in
+    [0, max_step_sq) diverges (Sim(3), facts 5); None: only a non-finite step does (SE(3)).
+    """
+
+    name: str
+    dim: int
+    exp: Callable[[np.ndarray], Any]
+    min_in_fraction: float
+    min_in_abs: int = 0
+    max_step_sq: float | None = None
+
+
+SE3_GROUP = LMGroup("SE3", 6, SE3.exp, C.MIN_GOODPERALL_PIXEL_ABSMIN)
+
+
+@dataclass
+class LMRun:
+    """What one run of :func:`levenberg_marquardt` leaves: the estimate, the evaluation at it
+    (``current``), the last evaluation of all (``last``, maybe a rejected step's) and counters."""
+
+    T: Any
+    diverged: bool
+    current: Any
+    last: Any
+    last_residual: float
+    last_accepted: bool
+    iterations: dict[int, int]
+    evaluations: dict[int, int]
+
+
+def levenberg_marquardt(evaluate: Callable[[int, Any], Any], level_size: Callable[[int], tuple],
+                        T_init: Any, s: TrackerSettings, group: LMGroup) -> LMRun:
+    """The LM loop over levels ``s.max_level`` .. ``s.min_level`` (facts 4.6, shared by the SE(3)
+    frame tracker and the Sim(3) keyframe aligner, facts 5): ONE implementation for both groups.
+
+    ``evaluate(level, T)`` returns an object with ``A``, ``b`` (normalised normal equations),
+    ``error`` and ``n_in``; the step solves (A + lambda diag(A)) delta = -b and T_new =
+    group.exp(delta) T. On divergence the run stops with ``diverged`` and T = T_init.
+    """
+    T = T_init
+    last_residual = 0.0
+    last_accepted = False
+    iterations: dict[int, int] = {}
+    evaluations: dict[int, int] = {}
+    res = current = None
+
+    def run(level: int, T_: Any):
+        evaluations[level] = evaluations.get(level, 0) + 1
+        return evaluate(level, T_)
+
+    def diverged_at(level: int, r) -> bool:
+        w, h = level_size(level)
+        return (not (r.n_in >= group.min_in_fraction * w * h) or r.n_in < group.min_in_abs
+                or not np.isfinite(r.error))
+
+    def lost(r) -> LMRun:
+        return LMRun(T_init, True, current, r, 0.0, False, iterations, evaluations)
+
+    for level in range(s.max_level, s.min_level - 1, -1):
+        res = run(level, T)
+        if diverged_at(level, res):
+            return lost(res)
+        current = res
+        e_last = current.error
+        lam = s.lambda_initial
+        its = 0
+        done = False
+        for _ in range(s.max_its[level]):
+            its += 1
+            k = 0
+            while True:
+                k += 1
+                H = current.A.copy()
+                H[np.diag_indices(group.dim)] *= 1.0 + lam
+                try:
+                    delta = np.linalg.solve(H, -current.b)
+                except np.linalg.LinAlgError:
+                    delta = np.full(group.dim, np.nan)
+                if not np.all(np.isfinite(delta)):
+                    return lost(current)
+                if group.max_step_sq is not None and not (float(delta @ delta) < group.max_step_sq):
+                    return lost(current)
+                T_new = group.exp(delta) @ T
+                res = run(level, T_new)
+                if diverged_at(level, res):
+                    return lost(res)
+                if res.error < e_last:
+                    T = T_new
+                    current = res
+                    last_accepted = True
+                    if res.error / e_last > s.convergence_eps:
+                        done = True
+                    e_last = res.error
+                    last_residual = e_last
+                    lam = 0.0 if lam <= 0.2 else lam * s.lambda_success_fac
+                    break
+                last_accepted = False
+                if float(delta @ delta) <= s.step_size_min:
+                    done = True
+                    break
+                lam = 0.2 if lam == 0 else lam * s.lambda_fail_fac ** k
+            if done:
+                break
+        iterations[level] = its
+    return LMRun(T, False, current, res, last_residual, last_accepted, iterations, evaluations)
+
+
 class SE3Tracker:
+    """Frame tracking: :func:`levenberg_marquardt` over SE(3) on the tracking core."""
+
     def __init__(self, settings: TrackerSettings | None = None):
         self.s = settings or TrackerSettings()
 
     def track(self, ev: Evaluator, T_init: SE3) -> TrackOutcome:
-        s = self.s
         t0 = time.perf_counter()
-        T = T_init
-        last_residual = 0.0
-        iterations: dict[int, int] = {}
-        evaluations: dict[int, int] = {}
-        res: TrackResult | None = None
-
-        def run(level: int, T_: SE3) -> TrackResult:
-            evaluations[level] = evaluations.get(level, 0) + 1
-            return ev.evaluate(level, T_.R, T_.t)
-
-        def diverged_at(level: int, r: TrackResult) -> bool:
-            w, h = ev.level_size(level)
-            return not (r.n_in >= C.MIN_GOODPERALL_PIXEL_ABSMIN * w * h) or not np.isfinite(r.error)
-
-        for level in range(s.max_level, s.min_level - 1, -1):
-            res = run(level, T)
-            if diverged_at(level, res):
-                return self._lost(T_init, res, iterations, evaluations, t0)
-            current = res
-            e_last = current.error
-            lam = s.lambda_initial
-            its = 0
-            done = False
-            for _ in range(s.max_its[level]):
-                its += 1
-                k = 0
-                while True:
-                    k += 1
-                    H = current.A.copy()
-                    H[np.diag_indices(6)] *= 1.0 + lam
-                    try:
-                        delta = np.linalg.solve(H, -current.b)
-                    except np.linalg.LinAlgError:
-                        delta = np.full(6, np.nan)
-                    if not np.all(np.isfinite(delta)):
-                        return self._lost(T_init, current, iterations, evaluations, t0)
-                    T_new = SE3.exp(delta) @ T
-                    res = run(level, T_new)
-                    if diverged_at(level, res):
-                        return self._lost(T_init, res, iterations, evaluations, t0)
-                    if res.error < e_last:
-                        T = T_new
-                        current = res
-                        if res.error / e_last > s.convergence_eps:
-                            done = True
-                        e_last = res.error
-                        last_residual = e_last
-                        lam = 0.0 if lam <= 0.2 else lam * s.lambda_success_fac
-                        break
-                    if float(delta @ delta) <= s.step_size_min:
-                        done = True
-                        break
-                    lam = 0.2 if lam == 0 else lam * s.lambda_fail_fac ** k
-                if done:
-                    break
-            iterations[level] = its
-
-        w1, h1 = ev.level_size(s.min_level)
+        run = levenberg_marquardt(lambda level, T: ev.evaluate(level, T.R, T.t), ev.level_size,
+                                  T_init, self.s, SE3_GROUP)
+        res = run.last
+        if run.diverged:
+            return TrackOutcome(T=T_init, diverged=True, good=False, good_count=res.good,
+                                bad_count=res.bad, n_in=res.n_in, usage=res.usage,
+                                last_residual=0.0, iterations=run.iterations,
+                                evaluations=run.evaluations, good_flags=None,
+                                time_ms=(time.perf_counter() - t0) * 1e3)
+        w1, h1 = ev.level_size(self.s.min_level)
         good = (res.good / (w1 * h1) > C.MIN_GOODPERALL_PIXEL
                 and res.good / max(res.good + res.bad, 1) > C.MIN_GOODPERGOODBAD_PIXEL)
-        return TrackOutcome(T=T, diverged=False, good=bool(good), good_count=res.good,
+        return TrackOutcome(T=run.T, diverged=False, good=bool(good), good_count=res.good,
                             bad_count=res.bad, n_in=res.n_in, usage=res.usage,
-                            last_residual=last_residual, iterations=iterations,
-                            evaluations=evaluations, good_flags=ev.good_flags(s.min_level),
+                            last_residual=run.last_residual, iterations=run.iterations,
+                            evaluations=run.evaluations, good_flags=ev.good_flags(self.s.min_level),
                             time_ms=(time.perf_counter() - t0) * 1e3)
 
-    @staticmethod
-    def _lost(T_init: SE3, res: TrackResult, iterations, evaluations, t0) -> TrackOutcome:
-        return TrackOutcome(T=T_init, diverged=True, good=False, good_count=res.good,
-                            bad_count=res.bad, n_in=res.n_in, usage=res.usage, last_residual=0.0,
-                            iterations=iterations, evaluations=evaluations, good_flags=None,
-                            time_ms=(time.perf_counter() - t0) * 1e3)
+
+# ---------------------------------------------------------------------------------- Sim(3) ----
+#: Sim(3) LM iterations per level 0..4 (facts 1.2, 5): the frame tracker's level-4 override to 0
+#: does not apply to the constraint tracker
+SIM3_MAX_ITS_PER_LEVEL = (5, 20, 50, 100, 100)
+#: Sim(3) divergence (facts 5): fewer than 0.5 % of the level's pixels or fewer than 10 points in
+#: bounds, or a step with delta.delta not in [0, 1)
+SIM3_GROUP = LMGroup("Sim3", 7, Sim3.exp, 0.5 * C.MIN_GOODPERALL_PIXEL_ABSMIN, 10, 1.0)
+
+
+def sim3_settings(max_level: int = C.SE3_TRACKING_MAX_LEVEL - 1,
+                  min_level: int = C.SE3_TRACKING_MIN_LEVEL) -> TrackerSettings:
+    """The Sim(3) LM settings over levels max_level .. min_level (facts 1.2; SIM3TRACKING levels
+    equal the SE3 ones, 4 .. 1; the constraint search runs 4..3, 2, 1 in turn, facts 11.4)."""
+    return TrackerSettings(max_its=SIM3_MAX_ITS_PER_LEVEL, min_level=min_level,
+                           max_level=max_level)
+
+
+class Sim3Evaluator(Protocol):
+    """One Sim(3) residual pass at an estimate (R, t, s), reference -> target keyframe."""
+
+    def evaluate(self, level: int, R: np.ndarray, t: np.ndarray, s: float): ...
+
+    def level_size(self, level: int) -> tuple[int, int]: ...
+
+
+@dataclass
+class Sim3Outcome:
+    """Result of aligning a reference keyframe's points with a target keyframe (facts 5)."""
+
+    T: Sim3                      #: reference -> target (p_target = s R p_ref + t)
+    diverged: bool
+    information: np.ndarray      #: un-normalised 7x7 sum(W J J^T) at T, final level (0 if diverged)
+    residual: float              #: (sum W_p r_p^2 + sum W_d r_d^2) / (n_p + n_d) at T
+    mean_photometric: float      #: sum W_p r_p^2 / n_p at T
+    mean_depth: float            #: sum W_d r_d^2 / n_d at T
+    usage: float                 #: pointUsage of the last evaluation
+    good_count: int
+    bad_count: int
+    n_in: int                    #: photometric residuals (points in bounds) of the last evaluation
+    n_depth: int                 #: depth residuals of the last evaluation
+    iterations: dict[int, int] = field(default_factory=dict)
+    evaluations: dict[int, int] = field(default_factory=dict)
+    time_ms: float = 0.0
+
+    @property
+    def target_to_reference(self) -> Sim3:
+        """S_target->reference, the direction LSD-SLAM's tracker returns (facts 5)."""
+        return self.T.inverse()
+
+
+class Sim3Tracker:
+    """Keyframe-to-keyframe alignment: :func:`levenberg_marquardt` over Sim(3) on the Sim(3) core
+    (host/sim3/), the same loop as :class:`SE3Tracker`."""
+
+    def __init__(self, settings: TrackerSettings | None = None):
+        self.s = settings or sim3_settings()
+
+    def track(self, ev: Sim3Evaluator, T_init: Sim3) -> Sim3Outcome:
+        t0 = time.perf_counter()
+        run = levenberg_marquardt(lambda level, T: ev.evaluate(level, T.R, T.t, T.s),
+                                  ev.level_size, T_init, self.s, SIM3_GROUP)
+        last, cur = run.last, run.current
+        diverged = run.diverged or not (run.T.s > 0 and np.isfinite(run.T.s))
+        info = np.zeros((7, 7)) if diverged or cur is None else cur.information.copy()
+        ok = not diverged and cur is not None
+        return Sim3Outcome(T=T_init if diverged else run.T, diverged=diverged, information=info,
+                           residual=cur.error if ok else float("inf"),
+                           mean_photometric=cur.mean_photometric if ok else float("inf"),
+                           mean_depth=cur.mean_depth if ok else float("inf"),
+                           usage=last.usage, good_count=last.good, bad_count=last.bad,
+                           n_in=last.n_in, n_depth=last.n_depth, iterations=run.iterations,
+                           evaluations=run.evaluations, time_ms=(time.perf_counter() - t0) * 1e3)
