@@ -185,3 +185,19 @@ def test_keyframes_that_do_not_overlap_diverge(runtime, keyframe_a):
     out = align_sim3(runtime, A, A, init)
     assert out.diverged
     assert out.T is init and np.all(out.information == 0)
+
+
+# ------------------------------------------------------------------------ the ESM roll block --
+def test_roll_block_is_the_in_plane_part_of_the_rotation():
+    from lsdflow.sim3.pipeline import roll_block
+
+    th = 0.3
+    np.testing.assert_allclose(roll_block(so3_exp([0, 0, th])),
+                               [[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]], atol=1e-12)
+    np.testing.assert_allclose(roll_block(so3_exp([0.2, 0, 0])), np.eye(2), atol=1e-12)
+    np.testing.assert_allclose(roll_block(so3_exp([0, -0.1, 0])), np.eye(2), atol=1e-12)
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        Q = roll_block(so3_exp(rng.normal(0, 0.3, 3)))
+        np.testing.assert_allclose(Q @ Q.T, np.eye(2), atol=1e-12)
+        assert abs(np.linalg.det(Q) - 1) < 1e-12
