@@ -42,6 +42,7 @@ from typing import Union
 import cv2
 import numpy as np
 
+from lsdflow import constants as C
 from lsdflow.errors import CalibrationError, InputError
 from lsdflow.io import write_text
 
@@ -144,7 +145,7 @@ def scale_camera(camera: Camera, width: int, height: int) -> Camera:
     )
 
 
-def check_pyramid_size(camera: Camera, levels: int = 5, source: str | None = None) -> None:
+def check_pyramid_size(camera: Camera, levels: int = C.PYRAMID_LEVELS, source: str | None = None) -> None:
     """Reject an output size that is not divisible by ``2**(levels-1)`` (InputError says the fix).
 
     ``source`` (the calibration file or preset the size comes from) is named in the message.

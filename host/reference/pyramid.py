@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import constants as C
+
 f32 = np.float32
 
 
@@ -14,7 +16,7 @@ def downsample(img: np.ndarray) -> np.ndarray:
     return f32(0.25) * (((a + b) + c) + d)
 
 
-def image_pyramid(img_u8: np.ndarray, levels: int = 5) -> list[np.ndarray]:
+def image_pyramid(img_u8: np.ndarray, levels: int = C.PYRAMID_LEVELS) -> list[np.ndarray]:
     out = [np.asarray(img_u8, f32)]
     for _ in range(1, levels):
         out.append(downsample(out[-1]))

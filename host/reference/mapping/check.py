@@ -10,15 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ... import constants as C
 from ...mapping.codes import (ACT_CREATE, ACT_INVALIDATE, ACT_PASS, ACT_SKIP_BLACKLIST,
                               ACT_SKIP_GOOD, ACT_SKIP_GRAD, ACT_SKIP_TRACKING, ACT_UPDATE)
 from ...mapping.types import POINT
 from ..pyramid import gradient_magnitude, max_gradient
 
 f32 = np.float32
-
-MIN_USE_GRAD = f32(5.0)
-MIN_BLACKLIST = -1
 
 
 def central_differences(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -38,7 +36,7 @@ def check_actions(h: np.ndarray, maxgrad: np.ndarray, u: np.void,
     ys, xs = np.mgrid[0:H, 0:W]
     passed = (int(u["observe"]) == 0) | (xs < 3) | (xs >= W - 3) | (ys < 3) | (ys >= H - 3)
     valid = h["valid"] != 0
-    low = maxgrad < MIN_USE_GRAD
+    low = maxgrad < f32(C.MIN_USE_GRAD)
     # C truncation of the float next_stereo and ref_id
     due = (h["next_stereo"].astype(f32).astype(np.int32) - np.int32(int(f32(u["ref_id"])))) >= 1
     if int(u["use_tracking_flags"]):
@@ -50,7 +48,7 @@ def check_actions(h: np.ndarray, maxgrad: np.ndarray, u: np.void,
     act = np.where(valid, ACT_UPDATE, ACT_CREATE)
     act = np.where(bad_flag, ACT_SKIP_TRACKING, act)
     act = np.where(valid & (int(u["reactivated"]) == 0) & due, ACT_SKIP_GOOD, act)
-    act = np.where(h["blacklisted"] < MIN_BLACKLIST, ACT_SKIP_BLACKLIST, act)
+    act = np.where(h["blacklisted"] < C.MIN_BLACKLIST, ACT_SKIP_BLACKLIST, act)
     act = np.where(low, ACT_SKIP_GRAD, act)
     act = np.where(valid & low, ACT_INVALIDATE, act)
     act = np.where(passed, ACT_PASS, act)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ... import constants as C
 from ...mapping.codes import CODE_FAILED, CODE_NOT_FOUND, CODE_OK, CODE_SCAN
 from ...mapping.types import POINT
 
@@ -24,7 +25,7 @@ SUB_FLAT = 5       #: none: no crossing on either side
 SUB_NAMES = ("end", "slope", "two_crossings", "pre", "post", "no_crossing")
 
 # where a scan pixel's evaluation stopped
-STOP_NOT_FOUND = 0     #: step 1: err_best > 4 * 1300
+STOP_NOT_FOUND = 0     #: step 1: err_best > 4 MAX_ERROR_STEREO
 STOP_FAILED = 1        #: step 2: ambiguous, non-adjacent second best
 STOP_NOT_FOUND_SUB = 2  #: step 4: the (refined) error against the gradient along the line
 STOP_OK = 3
@@ -60,9 +61,9 @@ def depth_trace(epl: np.ndarray, matches: np.ndarray, u) -> dict[str, np.ndarray
     bx, by = m["bx"].astype(f32), m["by"].astype(f32)
     with np.errstate(all="ignore"):
         # 1, 2
-        not_found = E > f32(4 * 1300)
+        not_found = E > f32(4 * C.MAX_ERROR_STEREO)
         di = m["i_best"].astype(np.int64) - m["i_second"]
-        failed = (np.abs(di) > 1) & (f32(1.5) * E > m["err_second"])
+        failed = (np.abs(di) > 1) & (f32(C.MIN_DISTANCE_ERROR_STEREO) * E > m["err_second"])
         # 3: sub-pixel refinement
         err_pre, err_post = m["err_pre"], m["err_post"]
         gpp = -(err_pre - m["diff_pre"])
@@ -81,7 +82,7 @@ def depth_trace(epl: np.ndarray, matches: np.ndarray, u) -> dict[str, np.ndarray
                               E)).astype(f32)
         did = pre | post
         # 4
-        not_found_sub = E > f32(1300) + np.sqrt(e["grad_along"]) * f32(20)
+        not_found_sub = E > f32(C.MAX_ERROR_STEREO) + np.sqrt(e["grad_along"]) * f32(20)
         # 5: inverse depth along the dominant axis of the line (q2 = 1)
         q0 = f32(u["fxi"]) * xs.astype(f32) + f32(u["cxi"])
         q1 = f32(u["fyi"]) * ys.astype(f32) + f32(u["cyi"])
@@ -102,10 +103,10 @@ def depth_trace(epl: np.ndarray, matches: np.ndarray, u) -> dict[str, np.ndarray
         rho = np.where(horizontal, rho_x, rho_y).astype(f32)
         alpha = np.where(horizontal, alpha_x, alpha_y).astype(f32)
         # 6: observation variance
-        photo = f32(4 * 16) / (e["grad_along"] + f32(1e-10))
+        photo = f32(4 * C.CAMERA_PIXEL_NOISE2) / (e["grad_along"] + f32(C.DIVISION_EPS))
         tau = f32(0.25) * (f32(1) + f32(u["tracking_residual"]))
         gix, giy = f32(0.5) * e["gx"], f32(0.5) * e["gy"]
-        geo = (gix * e["epx"] + giy * e["epy"]) + f32(1e-10)
+        geo = (gix * e["epx"] + giy * e["epy"]) + f32(C.DIVISION_EPS)
         geo = ((tau * tau) * (gix * gix + giy * giy)) / (geo * geo)
         disc = np.where(did, f32(0.05), f32(0.5)).astype(f32)
         lam = e["lambda"]

@@ -12,22 +12,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from ... import constants as C
 from ...mapping.codes import (ACT_CREATE, ACT_UPDATE, CODE_ARITH, CODE_EPL, CODE_NONE,
                               CODE_OOB, CODE_SCAN, MAX_STEPS)
 from ...mapping.types import MAP_JOB, POINT
 
 f32 = np.float32
 
-# constants (kernels/common/lsd_constants.h)
-MIN_EPL_LENGTH_SQUARED = f32(1.0)
-MIN_EPL_GRAD_SQUARED = f32(4.0)
-MIN_EPL_ANGLE_SQUARED = f32(0.09)
-GRADIENT_SAMPLE_DIST = f32(1.0)
-STEREO_EPL_VAR_FAC = f32(2.0)
-MAX_IDEPTH = f32(20.0)  # 1 / MIN_DEPTH
-MAX_EPL_LENGTH_CROP = f32(30.0)
-MIN_EPL_LENGTH_CROP = f32(3.0)
-SAMPLE_POINT_TO_BORDER = 7
+#: the largest inverse depth searched, 1 / MIN_DEPTH = 20 (the kernel's literal 20.0f)
+MAX_IDEPTH = f32(1.0 / C.MIN_DEPTH)
 
 # --- causes (the trace) ------------------------------------------------------------------------
 CAUSE_NONE = 0            #: no stereo attempted (CODE_NONE)
@@ -123,12 +116,12 @@ def _epipolar(c: np.ndarray, u: np.void, cache: np.ndarray, H: int, W: int):
     epy = -p["fy"] * p["c1"] + p["c2"] * (yf - p["cy"])
     fail(np.isnan(epx + epy), EPL_NAN)
     lsq = epx * epx + epy * epy
-    fail(lsq < MIN_EPL_LENGTH_SQUARED, EPL_SHORT)
+    fail(lsq < f32(C.MIN_EPL_LENGTH_SQUARED), EPL_SHORT)
     g = gx * epx + gy * epy
     g = g * g / lsq
-    fail(g < MIN_EPL_GRAD_SQUARED, EPL_GRAD)
-    fail(g / (gx * gx + gy * gy) < MIN_EPL_ANGLE_SQUARED, EPL_ANGLE)
-    fac = GRADIENT_SAMPLE_DIST / np.sqrt(lsq)
+    fail(g < f32(C.MIN_EPL_GRAD_SQUARED), EPL_GRAD)
+    fail(g / (gx * gx + gy * gy) < f32(C.MIN_EPL_ANGLE_SQUARED), EPL_ANGLE)
+    fac = f32(C.GRADIENT_SAMPLE_DIST) / np.sqrt(lsq)
     epx = epx * fac
     epy = epy * fac
 
@@ -136,8 +129,8 @@ def _epipolar(c: np.ndarray, u: np.void, cache: np.ndarray, H: int, W: int):
     create = act == ACT_CREATE
     sidepth = c["h"]["sidepth"].astype(f32)
     sv = np.sqrt(c["h"]["svar"].astype(f32))
-    mn = sidepth - sv * STEREO_EPL_VAR_FAC
-    mx = sidepth + sv * STEREO_EPL_VAR_FAC
+    mn = sidepth - sv * f32(C.STEREO_EPL_VAR_FAC)
+    mx = sidepth + sv * f32(C.STEREO_EPL_VAR_FAC)
     mn = np.where(mn < 0, f32(0), mn)
     mx = np.where(mx > MAX_IDEPTH, MAX_IDEPTH, mx)
     mn = np.where(create, f32(0), mn)
@@ -193,24 +186,25 @@ def _epipolar(c: np.ndarray, u: np.void, cache: np.ndarray, H: int, W: int):
     incx, incy = pcx - pfx, pcy - pfy
     length = np.sqrt(incx * incx + incy * incy)
     fail(~(length > 0) | np.isinf(length), ARITH_LENGTH)
-    crop = length > MAX_EPL_LENGTH_CROP
+    crop = length > f32(C.MAX_EPL_LENGTH_CROP)
     trace["cropped"] = crop
-    pcx = np.where(crop, pfx + incx * MAX_EPL_LENGTH_CROP / length, pcx)
-    pcy = np.where(crop, pfy + incy * MAX_EPL_LENGTH_CROP / length, pcy)
-    step = GRADIENT_SAMPLE_DIST / length
+    pcx = np.where(crop, pfx + incx * f32(C.MAX_EPL_LENGTH_CROP) / length, pcx)
+    pcy = np.where(crop, pfy + incy * f32(C.MAX_EPL_LENGTH_CROP) / length, pcy)
+    step = f32(C.GRADIENT_SAMPLE_DIST) / length
     incx, incy = incx * step, incy * step
     pfx, pfy = pfx - incx, pfy - incy
     pcx, pcy = pcx + incx, pcy + incy
-    short = length < MIN_EPL_LENGTH_CROP
+    short = length < f32(C.MIN_EPL_LENGTH_CROP)
     trace["padded"] = short
-    pad = (MIN_EPL_LENGTH_CROP - length) / f32(2)
+    pad = (f32(C.MIN_EPL_LENGTH_CROP) - length) / f32(2)
     pfx = np.where(short, pfx - incx * pad, pfx)
     pfy = np.where(short, pfy - incy * pad, pfy)
     pcx = np.where(short, pcx + incx * pad, pcx)
     pcy = np.where(short, pcy + incy * pad, pcy)
 
     # 8. the 7-px box; the near end slides back onto it
-    lo, hx, hy = f32(SAMPLE_POINT_TO_BORDER), f32(W - SAMPLE_POINT_TO_BORDER), f32(H - SAMPLE_POINT_TO_BORDER)
+    border = C.SAMPLE_POINT_TO_BORDER
+    lo, hx, hy = f32(border), f32(W - border), f32(H - border)
 
     def outside(x: np.ndarray, y: np.ndarray) -> np.ndarray:
         return (x <= lo) | (x >= hx) | (y <= lo) | (y >= hy)
