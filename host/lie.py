@@ -277,9 +277,32 @@ def _rot_to_quat(R: Array) -> Array:
     return quat
 
 
+def _stack(x: ArrayLike, shape: tuple[int, ...], name: str) -> Array:
+    """``x`` as a new float64 array of shape ``shape`` or ``(..., *shape)``, or ValueError."""
+    a = np.array(x, dtype=np.float64)
+    if a.shape[a.ndim - len(shape):] != shape:
+        dims = ", ".join(map(str, shape))
+        raise ValueError(f"{name} must have shape ({dims}) or (..., {dims}), got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite")
+    return a
+
+
 def rot_to_quat(R: ArrayLike) -> Array:
-    """Unit quaternion ``(x, y, z, w)`` with ``w >= 0`` of the rotation matrix ``R``."""
-    return _rot_to_quat(_matrix(R, (3, 3), "R"))
+    """Unit quaternion ``(x, y, z, w)`` with ``w >= 0`` of the rotation matrix ``R``.
+
+    ``R`` is one 3x3 matrix or a stack ``(..., 3, 3)``; a stack gives ``(..., 4)``, each
+    quaternion computed exactly as for a single matrix. The project's one rotation-to-quaternion
+    conversion: trajectory files, the evaluation and the synthetic ground truth all use it.
+    """
+    a = _stack(R, (3, 3), "R")
+    if a.ndim == 2:
+        return _rot_to_quat(a)
+    flat = a.reshape(-1, 3, 3)
+    out = np.empty((flat.shape[0], 4))
+    for k, m in enumerate(flat):
+        out[k] = _rot_to_quat(m)
+    return out.reshape(a.shape[:-2] + (4,))
 
 
 def _quat_to_rot(q: Array, name: str) -> Array:
@@ -297,8 +320,20 @@ def _quat_to_rot(q: Array, name: str) -> Array:
 
 
 def quat_to_rot(q_xyzw: ArrayLike) -> Array:
-    """Rotation matrix of the quaternion ``(x, y, z, w)``; it is normalised first."""
-    return _quat_to_rot(_vector(q_xyzw, 4, "q_xyzw"), "q_xyzw")
+    """Rotation matrix of the quaternion ``(x, y, z, w)``; it is normalised first.
+
+    ``q_xyzw`` is one quaternion or a stack ``(..., 4)``; a stack gives ``(..., 3, 3)``, each
+    matrix computed exactly as for a single quaternion. The project's one quaternion-to-rotation
+    conversion (:meth:`SE3.from_tum` and the evaluation use it).
+    """
+    q = _stack(q_xyzw, (4,), "q_xyzw")
+    if q.ndim == 1:
+        return _quat_to_rot(q, "q_xyzw")
+    flat = q.reshape(-1, 4)
+    out = np.empty((flat.shape[0], 3, 3))
+    for k, v in enumerate(flat):
+        out[k] = _quat_to_rot(v, f"q_xyzw[{k}]")
+    return out.reshape(q.shape[:-1] + (3, 3))
 
 
 def _so3_log(R: Array) -> Array:

@@ -55,6 +55,7 @@ import numpy as np
 
 from lsdflow.errors import InputError
 from lsdflow.io import write_image, write_text
+from lsdflow.lie import rot_to_quat
 
 #: Valid ``motion`` names for :func:`trajectory` and :func:`render_sequence`.
 MOTIONS: tuple[str, ...] = ("xyz", "circle", "forward", "rotate", "static")
@@ -533,24 +534,9 @@ def rotation_from_vector(w: Sequence[float]) -> np.ndarray:
     return np.eye(3) + (math.sin(theta) / theta) * k + ((1.0 - math.cos(theta)) / theta**2) * (k @ k)
 
 
-def rotation_to_quaternion(r: np.ndarray) -> np.ndarray:
-    """Unit quaternion (qx, qy, qz, qw) of a rotation matrix, with qw >= 0 (Shepperd's method)."""
-    r = np.asarray(r, dtype=np.float64)
-    tr = r[0, 0] + r[1, 1] + r[2, 2]
-    if tr > max(r[0, 0], r[1, 1], r[2, 2]):
-        s = 2.0 * math.sqrt(1.0 + tr)
-        q = np.array([(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s])
-    elif r[0, 0] >= r[1, 1] and r[0, 0] >= r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-        q = np.array([0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s, (r[2, 1] - r[1, 2]) / s])
-    elif r[1, 1] >= r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
-        q = np.array([(r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s, (r[0, 2] - r[2, 0]) / s])
-    else:
-        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
-        q = np.array([(r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s, (r[1, 0] - r[0, 1]) / s])
-    q /= np.linalg.norm(q)
-    return -q if q[3] < 0 else q
+#: Unit quaternion (qx, qy, qz, qw), qw >= 0, of a rotation matrix: lsdflow.lie's conversion
+#: (the project's only one), under the name this module has always offered.
+rotation_to_quaternion = rot_to_quat
 
 
 def _look_at(position: np.ndarray, target: np.ndarray) -> np.ndarray:
