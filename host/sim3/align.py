@@ -139,6 +139,28 @@ class Sim3ReferenceEvaluator:
         return c.width, c.height
 
 
+class FixedScale:
+    """An evaluator whose normal equations leave the scale out: the sigma row and column of A
+    become (0, .., 0, 1) and b's sigma entry 0, so every LM step has delta_sigma = 0 exactly and
+    the scale stays that of the initial estimate (the depth-source mode holds it at 1). The
+    information stays the full 7x7 sum."""
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def evaluate(self, level: int, R: np.ndarray, t: np.ndarray, s: float) -> Sim3Result:
+        res = self.inner.evaluate(level, R, t, s)
+        A, b = res.A.copy(), res.b.copy()
+        A[6, :] = A[:, 6] = 0.0
+        A[6, 6] = 1.0
+        b[6] = 0.0
+        res.A, res.b = A, b
+        return res
+
+    def level_size(self, level: int) -> tuple[int, int]:
+        return self.inner.level_size(level)
+
+
 def pipeline_for(rt: Runtime, params: dict | None = None) -> Sim3Pipeline:
     """One Sim(3) pipeline per runtime and parameter set (built once, then reused)."""
     cache = rt.__dict__.setdefault("_sim3_pipelines", {})
@@ -150,15 +172,18 @@ def pipeline_for(rt: Runtime, params: dict | None = None) -> Sim3Pipeline:
 
 def align_sim3(rt: Runtime, kf_a, kf_b, init: Sim3, max_level: int = 4, min_level: int = 1,
                pipeline: Sim3Pipeline | None = None, settings: TrackerSettings | None = None,
-               evaluator: Any = None) -> Sim3Outcome:
+               evaluator: Any = None, fix_scale: bool = False) -> Sim3Outcome:
     """Align keyframe A's points with keyframe B over levels ``max_level`` .. ``min_level``.
 
     ``kf_a``, ``kf_b``: TrackingReference objects of one runtime; ``init``: the A -> B estimate
     to start from (module docstring for the convention). Returns a
     :class:`~lsdflow.tracker.Sim3Outcome`: the A -> B estimate, the un-normalised 7x7
     information (Hessian) at it, the mean residuals, usage, counts and whether it diverged.
-    ``evaluator`` replaces the device pipeline (e.g. a :class:`Sim3ReferenceEvaluator`).
+    ``evaluator`` replaces the device pipeline (e.g. a :class:`Sim3ReferenceEvaluator`);
+    ``fix_scale`` keeps the scale of ``init`` (:class:`FixedScale`).
     """
     pipe = pipeline or pipeline_for(rt)
     ev = evaluator or Sim3DeviceEvaluator(pipe, kf_a, kf_b)
+    if fix_scale:
+        ev = FixedScale(ev)
     return Sim3Tracker(settings or sim3_settings(max_level, min_level)).track(ev, init)

@@ -201,3 +201,20 @@ def test_roll_block_is_the_in_plane_part_of_the_rotation():
         Q = roll_block(so3_exp(rng.normal(0, 0.3, 3)))
         np.testing.assert_allclose(Q @ Q.T, np.eye(2), atol=1e-12)
         assert abs(np.linalg.det(Q) - 1) < 1e-12
+
+
+def test_fix_scale_holds_the_initial_scale_and_still_aligns(runtime, world, keyframe_a):
+    """The depth-source mode's alignment, scale held at 1: on a consistent pair the pose offset
+    of the initial estimate is removed; on a pair whose depths differ by 1.25 the scale stays
+    exactly 1 where the free alignment finds 1.25."""
+    _, _, _, depth = world
+    pyramid, A = keyframe_a
+    init = Sim3(so3_exp([0.003, 0.0, -0.002]), [0.004, -0.002, 0.0], 1.0)
+    out = align_sim3(runtime, A, A, init, fix_scale=True)
+    assert not out.diverged and out.T.s == 1.0
+    assert out.T.rotation_angle() < 1e-4 and np.linalg.norm(out.T.t) < 1e-4
+    B = TrackingReference.from_depth(runtime, pyramid, depth * 1.25, 2, 16)
+    held = align_sim3(runtime, A, B, init, fix_scale=True)
+    assert not held.diverged and held.T.s == 1.0 and held.information[6, 6] > 0
+    free = align_sim3(runtime, A, B, init)
+    assert abs(free.T.s / 1.25 - 1) < MAX_SCALE_REL_ERR
