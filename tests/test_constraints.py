@@ -294,3 +294,52 @@ def test_find_constraints_closes_the_return_path_and_rejects_a_liar():
     err = max(np.linalg.norm(g.pose(k).t - truth[k].t) for k in range(n - 1))
     err_guess = max(np.linalg.norm(guess[k].t - truth[k].t) for k in range(n - 1))
     assert err_guess > 0.05 and err < 1e-6
+
+
+# --------------------------------------------------------------------------------------------
+# appearance: thumbnail NCC
+# --------------------------------------------------------------------------------------------
+def _smooth_texture(rng, h, w):
+    import cv2
+    t = rng.uniform(0, 255, size=(h // 8, w // 8)).astype(np.float32)
+    return cv2.resize(t, (w, h), interpolation=cv2.INTER_CUBIC)
+
+
+def test_thumbnail_index_recognises_a_revisited_place_and_not_a_new_one():
+    rng = np.random.default_rng(11)
+    world = _smooth_texture(rng, 480, 2400)           # a long "corridor" of texture
+    places = {k: world[:, 300 * k:300 * k + 320] for k in range(7)}   # keyframe views, 320 wide
+    index = cs.ThumbnailIndex()
+    for k in range(6):                                # place 6 is never indexed
+        index.add(k, places[k][::2, :])
+    # A revisit of place 3: shifted by 6 pixels, darker, with sensor noise.
+    revisit = world[:, 906:906 + 320] * 0.7 + 20.0 + rng.normal(0, 3.0, (480, 320))
+    best = index.best_match(revisit[::2, :])
+    assert best is not None and best[0] == 3 and best[1] > 0.8
+    assert index.best_match(revisit[::2, :], exclude={3}) is None     # the others are unlike it
+    assert index.best_match(places[6][::2, :]) is None                # an unseen place
+    scores = index.scores(revisit[::2, :])
+    assert max(v for k, v in scores.items() if k != 3) < cs.THUMBNAIL_MIN_SCORE
+    with pytest.raises(ValueError, match="already"):
+        index.add(3, places[3])
+    d = cs.thumbnail_descriptor(places[0])
+    assert d.shape == (32 * 24,) and abs(d.sum()) < 1e-9 and np.linalg.norm(d) == pytest.approx(1)
+
+
+def test_appearance_match_becomes_a_far_candidate_with_its_neighbours():
+    kfs = {k: _kf(k, Sim3(t=[5.0 * k, 0, 0]), parent=k - 1 if k else None) for k in range(12)}
+    new = kfs[11]
+    adjacency = {k: set() for k in kfs}
+    for k in range(1, 11):
+        adjacency[k - 1].add(k)
+        adjacency[k].add(k - 1)
+    truth = {k: Sim3(t=[0.05 * (k == 11), 0, 0]) for k in kfs}   # KF 11 really is next to all
+    r = cs.find_constraints(new, kfs, adjacency, FakeAligner(truth), appearance_match=6)
+    # No Euclidean candidates (5 m apart in the guesses); the match 6 and its neighbours 5 and 7.
+    assert r.candidates == [5, 6, 7]
+    # Far: the match and what is >= 4 edges from the parent 10 (7 is 3 away: close only).
+    assert r.far == [5, 6] and r.close == [5, 6, 7]
+    # From the (wrong) guesses the close tests diverge; from the identity the far ones succeed.
+    # The parent's test starts from the guess too and fails: the fallback edge is used.
+    assert sorted(t.b for t in r.tests if t.accepted) == [5, 6]
+    assert r.parent_fallback and r.tried == 3 + 2 + 1
