@@ -1,7 +1,8 @@
 """Trajectory files and trajectory metrics (ATE, RPE), in plain NumPy.
 
 What this module is for: reading and writing trajectories in the TUM RGB-D format, associating an
-estimate with ground truth by timestamp, aligning the two (Umeyama, SE(3) or Sim(3)) and measuring
+estimate with ground truth by timestamp (:func:`lsdflow.datasets.associate.associate`, the
+project's one association rule), aligning the two (Umeyama, SE(3) or Sim(3)) and measuring
 the absolute trajectory error (ATE) and the relative pose error (RPE). The numbers agree with
 ``evo`` (``evo_ape`` / ``evo_rpe``) on the same input; ``tests/test_evaluate.py`` holds the two
 to each other.
@@ -36,7 +37,9 @@ from typing import Any
 import numpy as np
 
 from lsdflow.errors import InputError, ParamError
+from lsdflow.datasets.associate import associate
 from lsdflow.io import write_text
+from lsdflow.lie import quat_to_rot, rot_to_quat
 
 ALIGN_MODES = ("se3", "sim3", "none")
 DELTA_UNITS = ("frames", "seconds")
@@ -46,77 +49,8 @@ _TUM_FIELDS = 8
 
 
 # ----------------------------------------------------------------------------------------------
-# Quaternions and pose matrices (kept local: host/lie.py is the general Lie-group module)
+# Pose matrices (the quaternion conversions are lsdflow.lie's, the project's only ones)
 # ----------------------------------------------------------------------------------------------
-
-def quat_to_rot(q_xyzw: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) from quaternions (..., 4) ordered x, y, z, w (normalised here)."""
-    q = np.asarray(q_xyzw, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    r = np.empty(q.shape[:-1] + (3, 3))
-    r[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    r[..., 0, 1] = 2 * (x * y - z * w)
-    r[..., 0, 2] = 2 * (x * z + y * w)
-    r[..., 1, 0] = 2 * (x * y + z * w)
-    r[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    r[..., 1, 2] = 2 * (y * z - x * w)
-    r[..., 2, 0] = 2 * (x * z - y * w)
-    r[..., 2, 1] = 2 * (y * z + x * w)
-    r[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return r
-
-
-def rot_to_quat(r: np.ndarray) -> np.ndarray:
-    """Unit quaternions (..., 4) ordered x, y, z, w with w >= 0, from rotation matrices (..., 3, 3).
-
-    Shepperd's method: the largest of w, x, y, z is computed from the diagonal and the others from
-    the off-diagonal sums, so the result is accurate for every rotation.
-    """
-    r = np.asarray(r, dtype=np.float64)
-    flat = r.reshape(-1, 3, 3)
-    out = np.empty((flat.shape[0], 4))
-    for k, m in enumerate(flat):
-        tr = m[0, 0] + m[1, 1] + m[2, 2]
-        diag = (tr, m[0, 0], m[1, 1], m[2, 2])
-        best = int(np.argmax(diag))
-        if best == 0:
-            s = 2.0 * math.sqrt(max(1.0 + tr, 0.0))
-            q = (
-                (m[2, 1] - m[1, 2]) / s,
-                (m[0, 2] - m[2, 0]) / s,
-                (m[1, 0] - m[0, 1]) / s,
-                0.25 * s,
-            )
-        elif best == 1:
-            s = 2.0 * math.sqrt(max(1.0 + m[0, 0] - m[1, 1] - m[2, 2], 0.0))
-            q = (
-                0.25 * s,
-                (m[0, 1] + m[1, 0]) / s,
-                (m[0, 2] + m[2, 0]) / s,
-                (m[2, 1] - m[1, 2]) / s,
-            )
-        elif best == 2:
-            s = 2.0 * math.sqrt(max(1.0 + m[1, 1] - m[0, 0] - m[2, 2], 0.0))
-            q = (
-                (m[0, 1] + m[1, 0]) / s,
-                0.25 * s,
-                (m[1, 2] + m[2, 1]) / s,
-                (m[0, 2] - m[2, 0]) / s,
-            )
-        else:
-            s = 2.0 * math.sqrt(max(1.0 + m[2, 2] - m[0, 0] - m[1, 1], 0.0))
-            q = (
-                (m[0, 2] + m[2, 0]) / s,
-                (m[1, 2] + m[2, 1]) / s,
-                0.25 * s,
-                (m[1, 0] - m[0, 1]) / s,
-            )
-        qa = np.asarray(q)
-        qa /= np.linalg.norm(qa)
-        out[k] = -qa if qa[3] < 0 else qa
-    return out.reshape(r.shape[:-2] + (4,))
-
 
 def poses_to_matrices(poses: np.ndarray) -> np.ndarray:
     """(N, 7) ``tx ty tz qx qy qz qw`` rows -> (N, 4, 4) homogeneous camera-to-world matrices."""
@@ -256,49 +190,8 @@ def write_tum_trajectory(path: str | os.PathLike, stamps: np.ndarray, poses: np.
 
 
 # ----------------------------------------------------------------------------------------------
-# Association and alignment
+# Alignment (association: lsdflow.datasets.associate)
 # ----------------------------------------------------------------------------------------------
-
-def associate(stamps_a: np.ndarray, stamps_b: np.ndarray, max_dt: float = 0.02) -> np.ndarray:
-    """Match timestamps one-to-one, closest first, like TUM's ``associate.py``.
-
-    All candidate pairs with ``|a - b| <= max_dt`` are taken in order of increasing time
-    difference (ties: lower index of a, then of b); a pair is kept when neither stamp is used yet.
-    Returns an int array (K, 2) of index pairs ``(index_a, index_b)`` sorted by ``index_a``.
-    """
-    if not (max_dt >= 0 and math.isfinite(max_dt)):
-        raise ParamError(f"associate: max_dt must be a finite number >= 0, got {max_dt}")
-    a = np.asarray(stamps_a, dtype=np.float64).reshape(-1)
-    b = np.asarray(stamps_b, dtype=np.float64).reshape(-1)
-    if a.size == 0 or b.size == 0:
-        return np.zeros((0, 2), dtype=np.int64)
-
-    order_b = np.argsort(b, kind="stable")
-    b_sorted = b[order_b]
-    lo = np.searchsorted(b_sorted, a - max_dt, side="left")
-    hi = np.searchsorted(b_sorted, a + max_dt, side="right")
-    counts = hi - lo
-    total = int(counts.sum())
-    if total == 0:
-        return np.zeros((0, 2), dtype=np.int64)
-    ia = np.repeat(np.arange(a.size), counts)
-    starts = np.repeat(np.cumsum(counts) - counts, counts)
-    ib = order_b[np.arange(total) - starts + np.repeat(lo, counts)]
-    diff = np.abs(a[ia] - b[ib])
-    keep = diff <= max_dt
-    ia, ib, diff = ia[keep], ib[keep], diff[keep]
-
-    used_a = np.zeros(a.size, dtype=bool)
-    used_b = np.zeros(b.size, dtype=bool)
-    pairs: list[tuple[int, int]] = []
-    for k in np.lexsort((ib, ia, diff)):
-        i, j = int(ia[k]), int(ib[k])
-        if not used_a[i] and not used_b[j]:
-            used_a[i] = used_b[j] = True
-            pairs.append((i, j))
-    pairs.sort()
-    return np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
-
 
 def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool) -> tuple[np.ndarray, np.ndarray, float]:
     """Least-squares similarity (Umeyama 1991): ``(R, t, s)`` minimising ``sum |dst - (s R src + t)|^2``.

@@ -204,6 +204,26 @@ def test_associate_of_empty_input_is_empty():
     assert associate(np.array([]), np.array([1.0])).shape == (0, 2)
 
 
+def test_associate_includes_a_pair_exactly_max_dt_apart():
+    # the one edge rule (lsdflow.datasets.associate): |a - b| <= max_dt (exact binary values)
+    a = np.array([0.0, 1.0])
+    b = np.array([0.25, 1.25 + 2.0 ** -20])
+    np.testing.assert_array_equal(associate(a, b, max_dt=0.25), [[0, 0]])
+
+
+def test_evaluation_and_depth_association_pair_stamps_alike():
+    from lsdflow.datasets.tum import associate as depth_partners
+
+    rng = np.random.default_rng(5)
+    a = np.sort(rng.uniform(0.0, 2.0, 60))
+    b = rng.uniform(0.0, 2.0, 70)
+    pairs = associate(a, b, max_dt=0.02)
+    match = depth_partners(a, b, max_dt=0.02)
+    assert len(pairs) > 10
+    np.testing.assert_array_equal(np.flatnonzero(match >= 0), pairs[:, 0])
+    np.testing.assert_array_equal(match[pairs[:, 0]], pairs[:, 1])
+
+
 # ----------------------------------------------------------------------------------------------
 # Umeyama
 # ----------------------------------------------------------------------------------------------

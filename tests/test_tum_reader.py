@@ -79,6 +79,27 @@ def test_association_is_one_to_one_and_respects_tolerance():
     np.testing.assert_array_equal(associate(rgb, depth), [0, 2, -1])
 
 
+def test_a_pair_exactly_max_dt_apart_is_associated():
+    # the one edge rule (lsdflow.datasets.associate): |a - b| <= max_dt; 0.25 and these sums are
+    # exact in binary, so the first pair lies exactly on the limit and the second just past it
+    rgb = np.array([0.0, 1.0])
+    depth = np.array([0.25, 1.25 + 2.0 ** -20])
+    np.testing.assert_array_equal(associate(rgb, depth, max_dt=0.25), [0, -1])
+
+
+def test_groundtruth_for_uses_the_same_one_to_one_association(tmp_path):
+    seq = TumRgbdSequence(make_sequence(tmp_path / "s"))
+    gt_t, gt_p = seq.groundtruth()
+    # 1.1004 and 1.1006 both lie closest to gt 1.10; the closer one takes it, the other gets its
+    # next closest free pose (1.11, 0.0094 away); 1.50 has none within 0.02 s
+    stamps = np.array([1.1006, 1.1004, 1.50])
+    got = seq.groundtruth_for(stamps)
+    match = associate(stamps, gt_t)
+    assert match.tolist() == [int(np.argmin(np.abs(gt_t - 1.11))), int(np.argmin(np.abs(gt_t - 1.10))), -1]
+    np.testing.assert_array_equal(got[:2], gt_p[match[:2]])
+    assert np.isnan(got[2]).all()
+
+
 def test_max_frames_truncates(tmp_path):
     seq = TumRgbdSequence(make_sequence(tmp_path / "s"), max_frames=2)
     assert len(seq) == 2

@@ -5,9 +5,11 @@ A sequence folder holds ``rgb.txt`` (``timestamp filename`` per line), optionall
 (``timestamp tx ty tz qx qy qz qw``, camera-to-world). Lines starting with ``#`` are comments.
 Timestamps are seconds (floats).
 
-Depth frames are associated with colour frames like the benchmark's ``associate.py``: greedily,
-closest pairs first, each frame used at most once, only pairs less than 0.02 s apart. A colour
-frame without a partner has ``depth = None``.
+Depth frames are associated with colour frames, and ground-truth poses with any list of stamps
+(``groundtruth_for``), by the project's one timestamp association
+(:mod:`lsdflow.datasets.associate`, as the benchmark's ``associate.py``): greedily, closest pairs
+first, each stamp used at most once, only pairs at most 0.02 s apart. A colour frame without a
+partner has ``depth = None``.
 
 Calibration, first found wins: an explicit calibration file (``calib``), a preset name
 (``camera``, e.g. ``tum1``), ``camera.txt`` in the sequence folder.
@@ -32,11 +34,12 @@ from lsdflow.camera import (
     load_calibration,
     preset,
 )
+from lsdflow.datasets.associate import MAX_DT, partners
 from lsdflow.datasets.frame import Frame, make_frame
 from lsdflow.errors import CalibrationError, InputError
 
 #: Maximum colour/depth time difference for association (seconds), as TUM's associate.py.
-DEPTH_MAX_DT = 0.02
+DEPTH_MAX_DT = MAX_DT
 
 
 def _read_list(path: Path, fields: int, what: str) -> tuple[np.ndarray, list[list[str]], list[int]]:
@@ -83,29 +86,9 @@ def _check_increasing(path: Path, stamps: np.ndarray, numbers: list[int]) -> Non
 
 
 def associate(a: np.ndarray, b: np.ndarray, max_dt: float = DEPTH_MAX_DT) -> np.ndarray:
-    """Greedy closest-first one-to-one association (TUM ``associate.py``).
-
-    Returns ``match`` with ``match[i]`` the index into ``b`` paired with ``a[i]``, or -1. Only pairs
-    with ``|a - b| < max_dt`` are considered.
-    """
-    order = np.argsort(b, kind="stable")
-    bs = b[order]
-    cands: list[tuple[float, int, int]] = []
-    for i, t in enumerate(a):
-        lo = np.searchsorted(bs, t - max_dt, side="left")
-        hi = np.searchsorted(bs, t + max_dt, side="right")
-        for k in range(lo, hi):
-            d = abs(t - bs[k])
-            if d < max_dt:
-                cands.append((d, i, int(order[k])))
-    cands.sort()
-    match = np.full(len(a), -1, dtype=np.int64)
-    used_b = np.zeros(len(b), dtype=bool)
-    for _, i, j in cands:
-        if match[i] < 0 and not used_b[j]:
-            match[i] = j
-            used_b[j] = True
-    return match
+    """``match[i]``: the index into ``b`` associated with ``a[i]``, or -1
+    (:func:`lsdflow.datasets.associate.partners`, with the depth association's default)."""
+    return partners(a, b, max_dt)
 
 
 def resolve_calibration(folder: Path, calib: str | os.PathLike | None, camera: str | None) -> Undistorter:
@@ -257,19 +240,15 @@ class TumRgbdSequence:
             self._gt = (stamps[order], poses[order])
         return self._gt[0].copy(), self._gt[1].copy()
 
-    def groundtruth_for(self, stamps: np.ndarray, max_dt: float = 0.02) -> np.ndarray:
-        """Nearest ground-truth pose per stamp ``(N, 7)``; NaN rows where none is within ``max_dt``."""
+    def groundtruth_for(self, stamps: np.ndarray, max_dt: float = MAX_DT) -> np.ndarray:
+        """The ground-truth pose associated with each stamp ``(N, 7)`` (the closest one, by
+        :mod:`lsdflow.datasets.associate`); NaN rows where none is within ``max_dt``."""
         gt_t, gt_p = self.groundtruth()
         q = np.asarray(stamps, dtype=np.float64).reshape(-1)
         out = np.full((q.size, 7), np.nan)
-        if gt_t.size == 0:
-            return out
-        k = np.searchsorted(gt_t, q)
-        lo = np.clip(k - 1, 0, gt_t.size - 1)
-        hi = np.clip(k, 0, gt_t.size - 1)
-        nearest = np.where(np.abs(gt_t[lo] - q) <= np.abs(gt_t[hi] - q), lo, hi)
-        ok = np.abs(gt_t[nearest] - q) <= max_dt
-        out[ok] = gt_p[nearest[ok]]
+        match = partners(q, gt_t, max_dt)
+        ok = match >= 0
+        out[ok] = gt_p[match[ok]]
         return out
 
 
