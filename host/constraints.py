@@ -120,11 +120,28 @@ class KeyframeView:
     camera: object
     parent: Optional[KeyframeId] = None
 
+    @classmethod
+    def from_keyframe(cls, kf, index: int, camera, parent: Optional[KeyframeId] = None
+                      ) -> "KeyframeView":
+        """The view of an :class:`lsdflow.keyframes.Keyframe` (``id``, ``pose``, ``idepth``)."""
+        return cls(int(kf.id), int(index), kf.pose, mean_inverse_depth(kf.idepth), camera, parent)
+
     @property
     def fov(self) -> tuple[float, float]:
         """(fov_x, fov_y) = 2 atan(w / (2 f)) per axis (§11.2)."""
         c = self.camera
         return (2.0 * math.atan(c.width / (2.0 * c.fx)), 2.0 * math.atan(c.height / (2.0 * c.fy)))
+
+
+def mean_inverse_depth(idepth: np.ndarray) -> float:
+    """LSD-SLAM's meanIdepth (§8.9): the mean of the estimates with ρ >= -0.05 (NaN = none in
+    lsdflow's host arrays). ValueError if there is none."""
+    rho = np.asarray(idepth, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        written = rho[np.isfinite(rho) & (rho >= -0.05)]
+    if written.size == 0:
+        raise ValueError("the keyframe has no inverse-depth estimate (no mean inverse depth)")
+    return float(written.mean())
 
 
 @dataclass(frozen=True)

@@ -343,3 +343,18 @@ def test_appearance_match_becomes_a_far_candidate_with_its_neighbours():
     # The parent's test starts from the guess too and fails: the fallback edge is used.
     assert sorted(t.b for t in r.tests if t.accepted) == [5, 6]
     assert r.parent_fallback and r.tried == 3 + 2 + 1
+
+
+def test_keyframe_view_from_a_keyframe_and_mean_inverse_depth():
+    from lsdflow.keyframes import Keyframe
+    idepth = np.full((4, 5), np.nan, np.float32)
+    idepth[1, 1:4] = [0.5, 1.0, 1.5]
+    idepth[2, 2] = -0.1                                   # below -0.05: not written (§8.9)
+    idepth[2, 3] = -0.04                                  # written
+    assert cs.mean_inverse_depth(idepth) == pytest.approx((0.5 + 1.0 + 1.5 - 0.04) / 4)
+    kf = Keyframe(7, 70, 1.0, Sim3(t=[1.0, 0, 0]), idepth=idepth)
+    v = cs.KeyframeView.from_keyframe(kf, 3, CAM, parent=5)
+    assert (v.id, v.index, v.parent, v.camera) == (7, 3, 5, CAM)
+    assert v.mean_idepth == pytest.approx(0.74) and v.cam_to_world is kf.pose
+    with pytest.raises(ValueError, match="no inverse-depth"):
+        cs.mean_inverse_depth(np.full((2, 2), np.nan))

@@ -129,3 +129,15 @@ def test_empty_map_and_bad_input(tmp_path):
         ply_bytes(np.array([[np.nan, 0, 0]]), np.zeros(1, np.uint8))
     with pytest.raises(ValueError, match="camera"):
         map_points([KF(Sim3(), idepth, var, image)])           # no camera anywhere
+
+
+def test_store_keyframes_are_accepted(tmp_path):
+    from lsdflow.keyframes import Keyframe
+    idepth, var, image = _plane(2.0)
+    idepth[:, :20] = var[:, :20] = np.nan                       # no estimate on the left half
+    kf = Keyframe(0, 0, 0.0, Sim3(t=[0.0, 0.0, 1.0]), image=image, idepth=idepth, var=var)
+    n = write_ply(tmp_path / "map.ply", [kf], camera=CAM)
+    rec = read_ply((tmp_path / "map.ply").read_bytes())
+    # Columns 20..38 survive; column 20 has only 6 supporting neighbours (its left ones are gone).
+    assert n == len(rec) == 28 * 18
+    np.testing.assert_allclose(rec["z"], 3.0, atol=1e-6)
