@@ -794,3 +794,24 @@ def main_model(args) -> int:
     result = cmd_model(args.stats, args.what, t, m, args.level_ratio)
     print(json.dumps(result) if args.json else format_result(result))
     return 0
+
+
+def _standalone(argv: list[str] | None = None) -> int:
+    """``python -m lsdflow.model STATS.json [...]``, until ``lsdflow model`` is wired in cli.py."""
+    import sys
+
+    from .errors import LsdflowError
+
+    p = add_model_arguments(argparse.ArgumentParser(
+        prog="lsdflow model", description="Predict FPGA cycles and ms per frame and per map "
+        "update from a measured workload and a design point (thesis ch. 4-5)."))
+    args = p.parse_args(argv)
+    try:
+        return main_model(args)
+    except LsdflowError as exc:
+        print(f"lsdflow: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(_standalone())
