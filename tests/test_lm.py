@@ -6,12 +6,13 @@ depth (``TrackingReference.from_depth``); a frame is rendered from a known camer
 transform the tracker estimates is ``T_true = T_wc^-1``. The error of an estimate is
 ``log(T_true^-1 T_est)`` (translation first, metres and radians).
 
-Bounds: the recovered pose must be within 1 mm and 0.05 degrees of the truth. Measured on PoCL:
-0.42 mm / 0.0035 deg for the generic offset and 0.12 mm / 0.0005 deg for the one along the
-optical axis (the remaining error comes from 8-bit rounding and anti-aliasing of the renders and
-from stopping at level 1, a 320x240 image). The NumPy reference evaluator differs from the device
-by 7e-7 m / 2e-7 rad (float32 banked sums on the device, float64 in the reference); it is held to
-1e-5 m and 1e-5 rad, which is 0.003 px at level 1.
+Bounds (POSE_BOUNDS, per offset and variant): about 1.4x the error measured on PoCL, 0.42 mm /
+0.0035 deg for the generic offset and 0.12 mm / 0.0005 deg for the one along the optical axis
+(the remaining error comes from 8-bit rounding and anti-aliasing of the renders and from stopping
+at level 1, a 320x240 image). The runs are deterministic: the margin is for regressions, so an
+estimate 1.5x worse fails. The NumPy reference evaluator differs from the device by 7e-7 m /
+2e-7 rad (float32 banked sums on the device, float64 in the reference); it is held to 1.5x that
+per offset (REF_BOUNDS), far below a pixel (1e-6 m is 3e-4 px at level 1).
 
 Images are 640x480: the synthetic textures are sized for that resolution.
 """
@@ -29,12 +30,24 @@ from lsdflow.tracker import (DeviceEvaluator, ReferenceEvaluator, SE3Tracker, Tr
                           TrackOutcome)
 from lsdflow.tracking.pipeline import TrackingPipeline, TrackResult
 
-#: acceptance bounds of a recovered pose (see module docstring)
-MAX_TRANS_ERR_M = 1e-3
-MAX_ROT_ERR_DEG = 0.05
-#: device vs NumPy reference evaluator
-REF_TRANS_TOL_M = 1e-5
-REF_ROT_TOL_RAD = 1e-5
+#: (offset, variant) -> (translation bound m, rotation bound deg) of a recovered pose, ~1.4x
+#: the measured error (see module docstring)
+POSE_BOUNDS = {
+    # measured 0.418 mm, 0.00346 deg on 2026-12-17 (AMD EPYC, PoCL 3.0)
+    ("generic", "dataflow"): (0.59e-3, 0.0049),
+    ("generic", "fused"): (0.59e-3, 0.0049),  # measured the same as dataflow
+    # measured 0.397 mm, 0.00354 deg on 2026-12-17 (AMD EPYC, PoCL 3.0)
+    ("generic", "dataflow_float_frame"): (0.56e-3, 0.0050),
+    # measured 0.119 mm, 0.00048 deg on 2026-12-17 (AMD EPYC, PoCL 3.0)
+    ("along_optical_axis", "dataflow"): (0.17e-3, 0.0007),
+    ("along_optical_axis", "fused"): (0.17e-3, 0.0007),  # measured the same as dataflow
+    # measured 0.123 mm, 0.00058 deg on 2026-12-17 (AMD EPYC, PoCL 3.0)
+    ("along_optical_axis", "dataflow_float_frame"): (0.17e-3, 0.0008),
+}
+#: device vs NumPy reference evaluator, offset -> (|translation| m, |rotation| rad), 1.5x the
+#: measured difference: generic 6.7e-7 m, 1.8e-7 rad; along the axis 1.9e-7 m, 3.6e-8 rad
+#: on 2026-12-17 (AMD EPYC, PoCL 3.0)
+REF_BOUNDS = {"generic": (1.0e-6, 2.7e-7), "along_optical_axis": (3.0e-7, 5.5e-8)}
 
 #: rotation axis and translation directions of the test offsets (unit vectors below)
 ROT_AXIS = (0.3, 1.0, -0.4)
@@ -145,8 +158,9 @@ def test_device_tracking_recovers_the_known_offset(rt, camera, keyframe, frame_i
     assert not out.diverged and out.good
     T_true = T_wc.inverse()  # keyframe at the identity: keyframe -> frame = (frame c2w)^-1
     trans, rot = pose_error(T_true, out.T)
-    assert trans < MAX_TRANS_ERR_M and rot < MAX_ROT_ERR_DEG, f"{trans * 1e3:.3f} mm, {rot:.4f} deg"
-    # the start (identity) is ~30 and ~40 times outside these bounds: the loop really moved
+    max_trans, max_rot = POSE_BOUNDS[offset, variant]
+    assert trans < max_trans and rot < max_rot, f"{trans * 1e3:.3f} mm, {rot:.5f} deg"
+    # the start (identity) is 50-180 and 400-2800 times outside these bounds: the loop moved
     start_trans, start_rot = pose_error(T_true, SE3())
     assert start_trans > 0.029 and start_rot == pytest.approx(2.0)
 
@@ -161,7 +175,8 @@ def test_reference_evaluator_recovers_the_same_pose_as_the_device(rt, camera, ke
     host = SE3Tracker().track(ReferenceEvaluator.from_device(keyframe[1], frame, pipe.fixed_point), SE3())
     assert not host.diverged and host.good
     e = (dev.T.inverse() @ host.T).log()
-    assert np.linalg.norm(e[:3]) < REF_TRANS_TOL_M and np.linalg.norm(e[3:]) < REF_ROT_TOL_RAD, e
+    max_trans, max_rot = REF_BOUNDS[offset]
+    assert np.linalg.norm(e[:3]) < max_trans and np.linalg.norm(e[3:]) < max_rot, e
     assert host.good_count == pytest.approx(dev.good_count, rel=1e-3)
 
 
@@ -172,11 +187,14 @@ def test_identity_frame_converges_immediately_with_zero_error(rt, camera, keyfra
     out = SE3Tracker().track(ev, SE3())
     assert not out.diverged and out.good
     trans, rot = pose_error(SE3(), out.T)
-    assert trans < 1e-6 and rot < 1e-5
+    # measured exactly 0 on 2026-12-17 (AMD EPYC, PoCL 3.0): no step is accepted, the start stays
+    assert trans == 0.0 and rot == 0.0
     # every level ends after its first outer iteration (no step improves a ~zero error)
     assert out.iterations == {4: 0, 3: 1, 2: 1, 1: 1}
-    assert max(r.error for _, _, _, r in ev.log) < 1e-2  # grey levels^2: residuals ~0
-    assert out.good_count > 0.95 * reference.level(1).n and out.bad_count == 0
+    # grey levels^2, residuals ~0: measured 3.5e-4 on 2026-12-17 (AMD EPYC, PoCL 3.0)
+    assert max(r.error for _, _, _, r in ev.log) < 5e-4
+    # measured 99.36 % good (0.64 % out of bounds) on 2026-12-17 (AMD EPYC, PoCL 3.0)
+    assert out.good_count > 0.991 * reference.level(1).n and out.bad_count == 0
 
 
 # ---------------------------------------------------------------------------------- failure ----

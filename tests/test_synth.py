@@ -105,15 +105,19 @@ def test_boxes_stand_inside_the_room_apart_and_in_front_of_the_camera(scene: syn
 # ------------------------------------------------------------------------------------------
 # Depth
 # ------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("motion,frame", [("static", 0), ("circle", 25), ("rotate", 20)])
-def test_depth_equals_brute_force_first_hit(scene: synth.Scene, motion: str, frame: int) -> None:
+# max relative error measured 4.20e-8, 5.79e-8, 5.91e-8 (float32 rounding, ~1 ulp) on 2026-12-17
+# (AMD EPYC, PoCL 3.0): bounds 1.43x, 1.47x, 1.44x
+@pytest.mark.parametrize("motion,frame,bound", [("static", 0, 6e-8), ("circle", 25, 8.5e-8),
+                                                ("rotate", 20, 8.5e-8)])
+def test_depth_equals_brute_force_first_hit(scene: synth.Scene, motion: str, frame: int,
+                                            bound: float) -> None:
     pose = synth.trajectory(motion, frame + 1)[frame]
     camera = synth.PinholeCamera(160, 120, 131.25, 131.25, 79.5, 59.5)
     depth = synth.render_depth(scene, pose, camera)
     expected = _brute_force_depth(scene, pose, camera)
     err = np.abs(depth - expected) / expected
     worst = np.unravel_index(np.argmax(err), err.shape)
-    assert err.max() < 1e-6, f"pixel {worst}: depth {depth[worst]} vs first hit {expected[worst]}"
+    assert err.max() < bound, f"pixel {worst}: depth {depth[worst]} vs first hit {expected[worst]}"
 
 
 def test_back_projected_depth_lies_on_a_scene_face(scene: synth.Scene) -> None:
@@ -124,7 +128,8 @@ def test_back_projected_depth_lies_on_a_scene_face(scene: synth.Scene) -> None:
         z = float(depth[y, x])
         p = pose[:3, :3] @ np.array([(x - CAM.cx) / CAM.fx * z, (y - CAM.cy) / CAM.fy * z, z]) + pose[:3, 3]
         dist = min(abs(p[f.axis] - f.offset) for f in scene.faces if f.contains(p, tol=1e-5))
-        assert dist < 1e-5, f"pixel ({x}, {y}): point {p} is {dist} m off every face"
+        # measured at most 2.3e-7 m on 2026-12-17 (AMD EPYC, PoCL 3.0): bound 1.43x
+        assert dist < 3.3e-7, f"pixel ({x}, {y}): point {p} is {dist} m off every face"
 
 
 def test_depth_is_valid_and_in_the_room_range(first_frame: tuple[np.ndarray, np.ndarray]) -> None:
@@ -186,9 +191,13 @@ def test_render_accepts_a_pose_object_with_matrix_method(scene: synth.Scene) -> 
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
 
 
-@pytest.mark.parametrize("motion,frame", [("xyz", 1), ("circle", 3), ("forward", 2), ("rotate", 2)])
+# median |residual| measured 0.302, 0.310, 0.288, 0.318 grey levels on 2026-12-17 (AMD EPYC,
+# PoCL 3.0): bounds 1.4x
+@pytest.mark.parametrize("motion,frame,median_max", [("xyz", 1, 0.42), ("circle", 3, 0.43),
+                                                     ("forward", 2, 0.40), ("rotate", 2, 0.45)])
 def test_warp_with_true_depth_and_pose_is_photometrically_consistent(scene: synth.Scene, motion: str,
-                                                                     frame: int) -> None:
+                                                                     frame: int,
+                                                                     median_max: float) -> None:
     poses = synth.trajectory(motion, frame + 1)
     i0, d0 = synth.render(scene, poses[0], CAM)
     i1, d1 = synth.render(scene, poses[frame], CAM)
@@ -206,7 +215,7 @@ def test_warp_with_true_depth_and_pose_is_photometrically_consistent(scene: synt
     visible = np.abs(_bilinear(d1, u[ok], v[ok]) / q[ok, 2] - 1.0) < 0.01
     assert ok.mean() > 0.7 and visible.mean() > 0.98
     residual = _bilinear(i1, u[ok], v[ok])[visible] - i0.ravel()[ok][visible]
-    assert np.median(np.abs(residual)) < 1.0
+    assert np.median(np.abs(residual)) < median_max
 
 
 # ------------------------------------------------------------------------------------------

@@ -305,8 +305,9 @@ def test_pipeline_system_matches_finite_differences_of_the_error(runtime, camera
     assert_close(A_sum, A_fd, "kernel A_sum vs sum w J_fd J_fd^T", rtol=0.0, atol=A_tol)
     assert_close(g_sum, g_fd, "kernel g_sum vs -dE/dxi / 2", rtol=0.0, atol=g_tol)
     # the bound is tight enough to mean something: well below the size of the quantities
-    assert np.all(np.diag(A_tol) < 0.01 * np.diag(A_fd))  # measured: <= 0.4 %
-    assert np.all(g_tol < 0.1 * np.abs(g_fd))  # measured: <= 4.4 %
+    # measured <= 0.380 % and <= 4.39 % on 2026-12-17 (AMD EPYC, PoCL 3.0): bounds 1.45x, 1.41x
+    assert np.all(np.diag(A_tol) < 0.0055 * np.diag(A_fd))
+    assert np.all(g_tol < 0.062 * np.abs(g_fd))
 
 
 # --------------------------------------------------------------------------------- (c) usage --
