@@ -491,7 +491,8 @@ def tracking_frame_cycles(frame: TrackingFrame, width: int, height: int,
         w, h = width >> level, height >> level
         stages = {k: _ceil(Fraction(n) / r) for k, r in rates.items()}
         steady = max(stages.values())
-        pass_cycles = steady + dp.pipeline_depth_cycles + dp.combine_cycles + dp.call_overhead_cycles
+        pass_cycles = (steady + dp.pipeline_depth_cycles + dp.combine_cycles
+                       + dp.call_overhead_cycles)
         cache = _ceil(Fraction(w * h * dp.pixel_bytes, dp.frame_cache_bytes_per_cycle))
         cycles = cache + e * pass_cycles
         for k in stages:
@@ -574,7 +575,10 @@ def mapping_update_cycles(u: MapUpdateLoad, width: int, dp: MappingDesignPoint) 
     fast = Fraction(0)
     coupled = Fraction(0)
     for k, count in groups:
-        c = Fraction(dp.skip_cycles) if k == 0 else dp.scan_setup_cycles + math.ceil(k / dp.fast_rate)
+        if k == 0:
+            c = Fraction(dp.skip_cycles)
+        else:
+            c = Fraction(dp.scan_setup_cycles + math.ceil(k / dp.fast_rate))
         fast += count * c
         coupled += count * max(i_rest, c)
     stages = {"pre": _ceil(p * i_pre), "fast": _ceil(fast), "post": _ceil(p * i_post),
