@@ -4,7 +4,8 @@ One run per module (about 3 s on two cores, PoCL), then one test per output.
 
 ATE bound: measured 5.14 mm RMSE (SE3-aligned, 37 poses, 3 keyframes; the same to 1 um on PoCL's
 pthread and basic drivers and with TRACK_CU=1, TRACK_UNROLL=4, TRACK_FIXED_POINT=0 or the fused
-variant). The bound is 10 mm, about twice that: the ground truth is motion capture at ~1 mm
+variant; 5.1355 mm on 2026-12-17, AMD EPYC, PoCL 3.0). The bound is 7.2 mm, 1.4x that: a
+regression making tracking 1.5x worse fails. The ground truth is motion capture at ~1 mm
 accuracy, the keyframe depth is Kinect depth (noise of a few mm at 1-2 m, holes at edges), and
 over only 37 frames (1.2 s, 38 cm of motion) and a few keyframes the error has no room to
 average out, so a small change in the tracker (e.g. rounding on another device) may move it by a
@@ -22,8 +23,8 @@ import pytest
 from lsdflow.cli import main
 
 N_FRAMES = 37
-#: see the module docstring: measured 5.14 mm, bound ~2x
-ATE_RMSE_BOUND_M = 0.010
+#: see the module docstring: measured 5.14 mm on 2026-12-17 (AMD EPYC, PoCL 3.0), bound 1.4x
+ATE_RMSE_BOUND_M = 0.0072
 
 
 @pytest.fixture(scope="module")
