@@ -80,7 +80,7 @@ def check_increasing(stamps: np.ndarray, where: Callable[[int], str]) -> None:
     if bad.size:
         k = int(bad[0]) + 1
         raise InputError(
-            f"{where(k)}: timestamps must increase, but {stamps[k]!r} follows {stamps[k - 1]!r}"
+            f"{where(k)}: timestamps must increase, but {float(stamps[k])!r} follows {float(stamps[k - 1])!r}"
         )
 
 

@@ -68,8 +68,8 @@ def read_response(path: str | os.PathLike) -> np.ndarray:
     if bad.size:
         k = int(bad[0])
         raise InputError(
-            f"{path}: the inverse response must increase strictly, but value {k + 1} ({g[k + 1]!r}) "
-            f"follows value {k} ({g[k]!r})"
+            f"{path}: the inverse response must increase strictly, but value {k + 1} "
+            f"({float(g[k + 1])!r}) follows value {k} ({float(g[k])!r})"
         )
     return 255.0 * (g - g[0]) / (g[-1] - g[0])
 
