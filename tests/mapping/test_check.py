@@ -138,8 +138,10 @@ def whole_image(per_cu: list[np.ndarray], h: int, w: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
-@pytest.mark.parametrize("cu", [1, 2])
-@pytest.mark.parametrize("unroll", [1, 8])
+#: (lanes, compute units): the full 2 x 2 grid of 1 / 8 lanes and 1 / 2 units, plus 16 lanes on
+#: three units (a middle band with halos on both sides)
+@pytest.mark.parametrize("unroll, cu", [(1, 1), (1, 2), (8, 1), (8, 2), (16, 3)],
+                         ids=lambda v: str(v))
 def test_check_matches_reference_per_compute_unit(runtime, pair, state, name, unroll, cu):
     unpacked, u, flags = scenario(name, pair, state)
     got = run_check(runtime, unpacked, u, flags, unroll, cu)

@@ -171,8 +171,10 @@ def _run(runtime, update, epl, match_img, cu, unroll):
             for (r0, r1), o in zip(rows, out["ch_depth_to_integrate"])]
 
 
-@pytest.mark.parametrize("cu", [1, 2])
-@pytest.mark.parametrize("unroll", [1, 8])
+#: (lanes, compute units): the full 2 x 2 grid of 1 / 8 lanes and 1 / 2 units, plus 16 lanes on
+#: three units (a middle band with halos on both sides)
+@pytest.mark.parametrize("unroll, cu", [(1, 1), (1, 2), (8, 1), (8, 2), (16, 3)],
+                         ids=lambda v: str(v))
 def test_depth_matches_reference(runtime, update, inputs, unroll, cu):
     epl, match_img, _ = inputs
     h, w = epl.shape

@@ -61,8 +61,10 @@ def _run(runtime, pair, update, feeds, cu, fast_unroll, expected_counts):
                      {"ch_epipolar_to_generate": feeds}, args, expected_counts)
 
 
-@pytest.mark.parametrize("cu", [1, 2])
-@pytest.mark.parametrize("fast_unroll", [1, 8])
+#: (lanes, compute units): the full 2 x 2 grid of 1 / 8 lanes and 1 / 2 units, plus 16 lanes on
+#: three units (a middle band with halos on both sides)
+@pytest.mark.parametrize("fast_unroll, cu", [(1, 1), (1, 2), (8, 1), (8, 2), (16, 3)],
+                         ids=lambda v: str(v))
 def test_generate_matches_reference(runtime, pair, update, jobs_and_rows, fast_unroll, cu):
     jobs, rows = jobs_and_rows
     per_cu = [jobs[i] for i in rows_of_band(rows, pair.kf_image.shape[0], cu)]

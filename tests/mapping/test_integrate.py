@@ -104,8 +104,10 @@ def scenario(request, pair, state):
     return request.param, u, obs, map_integrate(obs, u)
 
 
-@pytest.mark.parametrize("cu", [1, 2])
-@pytest.mark.parametrize("unroll", [1, 8])
+#: (lanes, compute units): the full 2 x 2 grid of 1 / 8 lanes and 1 / 2 units, plus 16 lanes on
+#: three units (a middle band with halos on both sides)
+@pytest.mark.parametrize("unroll, cu", [(1, 1), (1, 2), (8, 1), (8, 2), (16, 3)],
+                         ids=lambda v: str(v))
 def test_integrate_matches_reference(runtime, scenario, unroll, cu):
     name, u, obs, expected = scenario
     program = runtime.program("mapping/integrate.cl", mapping_defines(unroll, cu))

@@ -6,6 +6,11 @@ keyframe state for the rendered pair's pose, and for a crafted pose that moves t
 0.6 m back, so that several old pixels land on one new pixel: the test asserts that
 collisions merge, drop an occluded source and replace an occluded target, all resolved in the
 scan order, with the photometric test and with tracking flags.
+
+Design points: lifecycle.cl uses no MAP_* parameter (one work-item per pixel, or one
+sequential scan for propagation), so one build covers every setting here; the whole keyframe
+change (propagation, the filter passes on the mapping pipeline, scale) is compared byte for
+byte at the mapping pipeline's design points in tests/mapping/test_pipeline.py (KF_CASES).
 """
 from __future__ import annotations
 
@@ -22,6 +27,8 @@ from lsdflow.reference.mapping.lifecycle import (map_init_depth, map_init_random
 from lsdflow.reference.pyramid import gradient_magnitude, max_gradient
 
 from .conftest import H, W, tracking_flags
+
+from bitexact import assert_bitexact
 
 
 @pytest.fixture(scope="module")
@@ -45,12 +52,8 @@ def _read_records(runtime, buf: cl.Buffer) -> np.ndarray:
 
 
 def _assert_records(actual: np.ndarray, expected: np.ndarray, what: str) -> None:
-    for f in MAP_RECORD.names:
-        a, e = actual[f], expected[f]
-        same = (a == e) | (np.isnan(a) & np.isnan(e)) if a.dtype.kind == "f" else (a == e)
-        bad = np.argwhere(~same)
-        assert bad.size == 0, (f"{what}.{f}: {len(bad)} pixels differ, first (y, x) "
-                               f"{bad[:4].tolist()}: {a[tuple(bad[0])]!r} vs {e[tuple(bad[0])]!r}")
+    assert_bitexact(actual.reshape(-1), expected.reshape(-1), what,
+                    where=lambda i: f"(y {i // W}, x {i % W})")
     assert actual.tobytes() == expected.tobytes(), f"{what}: records differ bit for bit"
 
 

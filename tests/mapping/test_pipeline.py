@@ -27,8 +27,9 @@ import pyopencl as cl
 import pytest
 
 from lsdflow.camera import Camera
-from lsdflow.depthmap import DepthMap, KeyframeState
+from lsdflow.depthmap import DepthMap
 from lsdflow.errors import InputError
+from lsdflow.keyframes import Keyframe
 from lsdflow.lie import SE3, Sim3
 from lsdflow.mapping import codes as K
 from lsdflow.mapping.layout import bands, sum_rows
@@ -469,11 +470,11 @@ def test_keyframe_change_matches_reference_chain(exact, runtime, pair, state, ke
     setting, variant, with_flags, normalize = case
     old_pyr, new_pyr, depth_map = keyframe_change
     dm = depth_map(setting, variant)
-    dm.keyframe = KeyframeState(0, 0, 0.0, old_pyr, Sim3())
+    dm.keyframe = Keyframe(0, 0, 0.0, Sim3(), old_pyr)
     cl.enqueue_copy(runtime.queue, dm.current, state, is_blocking=True)
     flags = tracking_flags(pair) if with_flags else None
     frame_to_old = pair.kf_pose.inverse() @ pair.ref_pose
-    new = KeyframeState(1, 3, 0.1, new_pyr, Sim3.from_se3(pair.ref_pose))
+    new = Keyframe(1, 3, 0.1, Sim3.from_se3(pair.ref_pose), new_pyr)
     scale, passes = dm.create_keyframe(new, frame_to_old, flags, normalize_scale=normalize)
     assert np.array_equal(dm.pipe.band, bands(H, dm.pipe.compute_units))
     want, want_scale = kf_reference(dm.pipe.compute_units, dm.pipe.fixed_point, with_flags,

@@ -72,8 +72,10 @@ def reg_input(pair, state):
 
 
 @pytest.mark.parametrize("mode", sorted(MODES))
-@pytest.mark.parametrize("cu", [1, 2])
-@pytest.mark.parametrize("unroll", [1, 8])
+#: (lanes, compute units): the full 2 x 2 grid of 1 / 8 lanes and 1 / 2 units, plus 16 lanes on
+#: three units (a middle band with halos on both sides)
+@pytest.mark.parametrize("unroll, cu", [(1, 1), (1, 2), (8, 1), (8, 2), (16, 3)],
+                         ids=lambda v: str(v))
 def test_regularize_matches_reference(runtime, pair, reg_input, unroll, cu, mode):
     u = update_for(pair, **MODES[mode])
     expected = map_regularize(reg_input, u)

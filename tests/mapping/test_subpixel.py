@@ -53,8 +53,10 @@ def _run(runtime, pair, update, windows, cu, fast_unroll, fixed_point):
 
 
 @pytest.mark.parametrize("fixed_point", [0, 1])
-@pytest.mark.parametrize("cu", [1, 2])
-@pytest.mark.parametrize("fast_unroll", [1, 8])
+#: (lanes, compute units): the full 2 x 2 grid of 1 / 8 lanes and 1 / 2 units, plus 16 lanes on
+#: three units (a middle band with halos on both sides)
+@pytest.mark.parametrize("fast_unroll, cu", [(1, 1), (1, 2), (8, 1), (8, 2), (16, 3)],
+                         ids=lambda v: str(v))
 def test_subpixel_matches_reference(runtime, pair, update, scans, fast_unroll, cu, fixed_point):
     cache = ref_cache(pair, fixed_point)
     chains = [fast_chain(scans.jobs[i], cache, fast_unroll)
