@@ -61,4 +61,5 @@ def test_launcher_names_its_channels_in_signature_order(launcher):
     assert all(d == "IN" for d, _n, _e in sig[:len(launcher.inputs)])
     g = stage_graph(launcher.kernel_name, compute_units=2, unroll=4)
     g.check_stage(launcher.kernel_name, launcher.inputs, launcher.outputs)
-    assert all({c.producer, c.consumer} == {launcher.kernel_name, HOST} for c in g.channels.values())
+    for c in g.channels.values():
+        assert {c.producer, c.consumer} == {launcher.kernel_name, HOST}

@@ -21,8 +21,8 @@ VARIANTS = ["dataflow", "fused"]
 
 def _target(runtime, scene, fixed_point: bool) -> Sim3Target:
     return Sim3Target(device_buffer(runtime, frame_pixels(scene.tgt_image, fixed_point)),
-                      device_buffer(runtime, scene.tgt_idepth), device_buffer(runtime, scene.tgt_var),
-                      scene.camera)
+                      device_buffer(runtime, scene.tgt_idepth),
+                      device_buffer(runtime, scene.tgt_var), scene.camera)
 
 
 def _run(runtime, params, scene, R, t, s):
