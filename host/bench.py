@@ -5,12 +5,14 @@
 PoCL's lazy per-size compilation is not counted. ``track_ms`` is all LM iterations of one frame,
 levels 4 -> 1 (the time of ``SE3Tracker.track``); the same (keyframe, frame, initial pose)
 triples are then tracked with the NumPy reference evaluator for ``reference_ms``.
+
+``bench_mapping``: keyframe updates of a ground-truth-pose mapping run, captured and replayed
+(:mod:`lsdflow.replay`), optionally on several ``--compare`` variants.
 """
 from __future__ import annotations
 
 import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +40,7 @@ def _percentiles(ms: list[float]) -> dict:
 
 def bench_tracking(args, rt, params: dict) -> dict:
     from .datasets import open_sequence
-    from .system import DepthSourceSystem
+    from .system import build_system
     from .tracker import ReferenceEvaluator, SE3Tracker
 
     n = args.frames + 1
@@ -46,15 +48,15 @@ def bench_tracking(args, rt, params: dict) -> dict:
     seq = open_sequence(path, calib=args.calib, camera=args.camera, max_frames=args.max_frames or n)
     frames = [seq[i] for i in range(min(n, len(seq)))]
 
-    warm = DepthSourceSystem(rt, seq.camera, params)
+    warm = build_system(rt, seq.camera, depth_source="dataset", tracking_params=params)
     for f in frames:
         warm.process(f)
 
-    system = DepthSourceSystem(rt, seq.camera, params)
+    system = build_system(rt, seq.camera, depth_source="dataset", tracking_params=params)
     pairs = []
     for f in frames:
         kf = system.keyframe
-        init = system._last_frame_to_kf.inverse() if kf is not None else None
+        init = system.motion_prior if kf is not None else None
         rec = system.process(f)
         if rec.evaluations:
             pairs.append((kf, f, init, rec))
@@ -67,8 +69,8 @@ def bench_tracking(args, rt, params: dict) -> dict:
     from .pyramid import FramePyramid
 
     for kf, f, init, _ in pairs[:max(0, args.reference_frames)]:
-        pyramid = FramePyramid(rt, f.camera, fixed_point=system.pipeline.fixed_point).load(f.image)
-        ev = ReferenceEvaluator.from_device(kf.reference, pyramid, system.pipeline.fixed_point)
+        pyramid = FramePyramid(rt, f.camera, fixed_point=system.tracking.fixed_point).load(f.image)
+        ev = ReferenceEvaluator.from_device(kf.reference, pyramid, system.tracking.fixed_point)
         t0 = time.perf_counter()
         tracker.track(ev, init)
         ref_ms.append((time.perf_counter() - t0) * 1e3)
@@ -90,160 +92,12 @@ def bench_tracking(args, rt, params: dict) -> dict:
         "keypoints_median": float(np.median([r.keypoints for r in tracked])),
         "evaluations_median": float(np.median([sum(r.evaluations.values()) for r in tracked])),
         "pyramid_ms_median": pyr["median"],
-        "keyframes": len(system.keyframes),
+        "keyframes": len(system.store),
         "lost_frames": sum(r.lost for r in tracked),
         "params": params,
         "levels": f"{C.SE3_TRACKING_MAX_LEVEL - 1}..{C.SE3_TRACKING_MIN_LEVEL}",
     }
     return result
-
-
-class _CapturedInputs:
-    """Device buffers for the inputs of captured updates (``DepthMap.capture``), reused from one
-    update to the next: ``args(captured)`` uploads one update's inputs and returns the arguments
-    of ``MappingPipeline.update``."""
-
-    def __init__(self, rt) -> None:
-        self.rt = rt
-        self.bufs: dict = {}
-
-    def _upload(self, name: str, a: np.ndarray):
-        import pyopencl as cl
-
-        a = np.ascontiguousarray(a)
-        if name not in self.bufs or self.bufs[name].size != a.nbytes:
-            self.bufs[name] = cl.Buffer(self.rt.context, cl.mem_flags.READ_WRITE, a.nbytes)
-        cl.enqueue_copy(self.rt.queue, self.bufs[name], a)
-        return self.bufs[name]
-
-    def args(self, captured: tuple) -> tuple:
-        rec, kfi, kfc, refc, flags, u = captured
-        return (self._upload("records", rec), self._upload("records_out", rec),
-                self._upload("kf_image", kfi), self._upload("kf_cache", kfc),
-                self._upload("ref_cache", refc),
-                None if flags is None else self._upload("flags", np.ascontiguousarray(flags, np.uint8)),
-                u)
-
-
-def _replay_updates(rt, pipe, capture: list, repeats: int) -> list[float]:
-    """Each captured update run ``repeats`` more times on its very inputs: the median time of each.
-
-    The work of an update depends only on its inputs, so the spread of one update's repeats is the
-    machine's own noise (this VM's speed drifts by tens of percent within seconds); the median
-    keeps the update-to-update variation that the percentiles are meant to show. The repeats are
-    whole passes over the captured updates, so one update's runs lie seconds apart, not in the
-    same slow (or fast) moment of the machine.
-    """
-    import pyopencl as cl
-
-    q = rt.queue
-    inputs = _CapturedInputs(rt)
-    heat = np.empty((pipe.height, pipe.width), np.int32)
-    cl.enqueue_copy(q, heat, pipe.heat, is_blocking=True)  # the run's heat map stays as it was
-    times: list[list[float]] = [[] for _ in capture]
-    for _ in range(repeats):
-        for k, captured in enumerate(capture):
-            times[k].append(pipe.update(*inputs.args(captured)).ms)
-    cl.enqueue_copy(q, pipe.heat, heat, is_blocking=True)
-    return [float(np.median(t)) for t in times]
-
-
-@dataclass
-class Variant:
-    """One side of ``lsdflow bench --what mapping --compare``."""
-
-    label: str
-    params: dict               #: the bench's mapping parameters with this variant's overrides
-    kernel_dir: Path | None    #: another kernel tree (None: this checkout's kernels/)
-
-
-def parse_compare(items: list[str], base: dict) -> list[Variant]:
-    """``LABEL=[NAME=VALUE,...][@KERNEL_DIR]`` strings -> variants; raises ParamError / InputError.
-
-    Every variant starts from ``base`` (the bench's mapping parameters: tuning file and
-    ``--map-param``). The captured updates hold the caches in the bench's format, so
-    MAP_FIXED_POINT must stay as it is. KERNEL_DIR is a tree laid out like ``kernels/``, e.g. a
-    ``git worktree`` of another commit's ``kernels``.
-    """
-    from .errors import InputError, ParamError
-    from .mapping.params import MAPPING_PARAMS
-    from .params import parse_overrides
-
-    out: list[Variant] = []
-    for item in items:
-        label, eq, rest = item.partition("=")
-        label = label.strip()
-        if not eq or not label:
-            raise ParamError(f"--compare expects LABEL=[NAME=VALUE,...][@KERNEL_DIR], got {item!r}")
-        if any(v.label == label for v in out):
-            raise ParamError(f"--compare: the label {label!r} is used twice")
-        overrides, at, kdir = rest.partition("@")
-        names = [x for x in (t.strip() for t in overrides.split(",")) if x]
-        values = dict(base)
-        values.update(parse_overrides(names, MAPPING_PARAMS, f"--compare {label}"))
-        values = MAPPING_PARAMS.resolve(values, source=f"--compare {label}")
-        if int(values["MAP_FIXED_POINT"]) != int(base["MAP_FIXED_POINT"]):
-            raise ParamError(f"--compare {label}: MAP_FIXED_POINT must stay "
-                             f"{base['MAP_FIXED_POINT']} (the captured caches are in that format)")
-        kernel_dir = None
-        if at:
-            kernel_dir = Path(kdir.strip()).expanduser()
-            need = kernel_dir / ("mapping/fused.cl" if values["MAP_VARIANT"] == "fused"
-                                 else "mapping/pipeline.cl")
-            if not need.is_file():
-                raise InputError(f"--compare {label}: {need} is missing (KERNEL_DIR must be laid out "
-                                 "like kernels/)")
-        out.append(Variant(label, values, kernel_dir))
-    return out
-
-
-def compare_mapping(rt, camera, capture: list, variants: list[Variant], repeats: int) -> list[dict]:
-    """Every captured update run on every variant, interleaved: each update is run by all variants
-    in turn (its inputs uploaded afresh for each), the order reversed every other pass, so that
-    the machine's drift (tens of percent within seconds here) falls on all variants alike. Per
-    variant: the sum over the updates of each update's minimum, the per-update minima and the
-    median and maximum of the per-update medians, and whether records, tracking depth and every
-    statistic are byte for byte those of the first variant."""
-    from .mapping.pipeline import MappingPipeline
-
-    pipes = [MappingPipeline(rt, camera, v.params, v.kernel_dir) for v in variants]
-    inputs = _CapturedInputs(rt)
-    times = [[[] for _ in capture] for _ in variants]
-    differs: list[int | None] = [None for _ in variants]
-    first_out: dict[int, tuple] = {}
-    for r in range(repeats):
-        order = list(range(len(variants)))
-        if r % 2:
-            order.reverse()
-        for k, captured in enumerate(capture):
-            for i in order:
-                args = inputs.args(captured)  # afresh: records_out must not hold another's output
-                res = pipes[i].update(*args)
-                times[i][k].append(res.ms)
-                if r == 0:
-                    d, var = pipes[i].read_depth()
-                    got = (pipes[i].read_records(args[1]).tobytes(), d.tobytes(), var.tobytes(),
-                           res.stats.tobytes(), res.fstats.tobytes())
-                    if i == 0:
-                        first_out[k] = got
-                    elif got != first_out.get(k, got) and differs[i] is None:
-                        differs[i] = k
-    out = []
-    for i, v in enumerate(variants):
-        mins = [min(t) for t in times[i]]
-        meds = [float(np.median(t)) for t in times[i]]
-        out.append({
-            "label": v.label,
-            "params": v.params,
-            "kernels": str(v.kernel_dir) if v.kernel_dir is not None else None,
-            "ms_sum_of_min": float(np.sum(mins)),
-            "ms_median_of_medians": float(np.median(meds)) if meds else None,
-            "ms_max_of_medians": float(np.max(meds)) if meds else None,
-            "ms_per_update_min": [round(m, 3) for m in mins],
-            "identical_to_first": differs[i] is None,
-            "first_differing_update": differs[i],
-        })
-    return out
 
 
 def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict:
@@ -255,43 +109,49 @@ def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict
     more times on its very inputs and ``map_ms_*`` are percentiles over the updates of each
     update's median (``map_ms_single_pass_*``: the timed pass alone). The first
     ``reference_frames`` updates are repeated with the NumPy reference on the very same inputs.
-    With ``--compare`` the captured updates are also run on each variant (:func:`compare_mapping`).
+    With ``--compare`` the captured updates are also run on each variant
+    (:func:`lsdflow.replay.compare_mapping`).
     """
-    from .cli import _groundtruth_matrices
     from .datasets import open_sequence
+    from .datasets.groundtruth import groundtruth_matrices
     from .mapping import codes
     from .reference.mapping import update as reference_update
-    from .slam import MonocularSystem
+    from .replay import UpdateCapture, compare_mapping, parse_compare, replay_updates
+    from .system import build_system
 
     variants = parse_compare(list(getattr(args, "compare", None) or []), mapping_params)
     n = args.frames + 1
     path = args.sequence if args.sequence is not None else default_bench_sequence(n)
     seq = open_sequence(path, calib=args.calib, camera=args.camera, max_frames=args.max_frames or n)
-    gt = _groundtruth_matrices(seq, str(path))
+    gt = groundtruth_matrices(seq, str(path))
     frames = [seq[i] for i in range(min(n, len(seq)))]
 
-    warm = MonocularSystem(rt, seq.camera, tracking_params, mapping_params, "groundtruth", gt)
+    def mapping_run(observer=None):
+        return build_system(rt, seq.camera, "groundtruth", tracking_params=tracking_params,
+                            mapping_params=mapping_params, groundtruth=gt, map_observer=observer)
+
+    warm = mapping_run()
     for f in frames:
         warm.process(f)
-    system = MonocularSystem(rt, seq.camera, tracking_params, mapping_params, "groundtruth", gt)
-    system.depth.capture = []
+    capture = UpdateCapture()
+    system = mapping_run(capture)
     for f in frames:
         system.process(f)
     updates = [m for m in system.map_records if m.kind == "update"]
     single = _percentiles([m.ms for m in updates])
     repeats = int(getattr(args, "repeats", 1))
-    per_update = _replay_updates(rt, system.depth.pipe, system.depth.capture, repeats) \
+    per_update = replay_updates(rt, system.depth.pipe, capture.updates, repeats) \
         if repeats > 1 else [m.ms for m in updates]
     ms = _percentiles(per_update)
     hist = np.sum([m.stats["scan_steps_histogram"] for m in updates], axis=0)
     steps = np.repeat(np.arange(len(hist)), hist)[hist[0]:] if hist.sum() > hist[0] else np.zeros(1)
     ref_ms = []
-    for rec, kfi, kfc, refc, flags, u in system.depth.capture[:max(0, args.reference_frames)]:
+    for rec, kfi, kfc, refc, flags, u in capture.updates[:max(0, args.reference_frames)]:
         t0 = time.perf_counter()
         reference_update(rec, kfi, kfc, refc, flags, u, system.depth.pipe.band)
         ref_ms.append((time.perf_counter() - t0) * 1e3)
     cam = seq.camera
-    compared = compare_mapping(rt, cam, system.depth.capture, variants, repeats) if variants else None
+    compared = compare_mapping(rt, cam, capture.updates, variants, repeats) if variants else None
     return {
         "what": "mapping",
         "device": rt.name,

@@ -13,8 +13,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from .errors import InputError, LsdflowError
 
 
@@ -151,25 +149,12 @@ def _open(args):
                          max_frames=args.max_frames)
 
 
-def _groundtruth_matrices(seq, source: str) -> np.ndarray:
-    """Camera-to-world 4x4 per frame with world = the first camera; InputError if any is missing."""
-    from .lie import SE3
-
-    gt = seq.groundtruth_for(seq.timestamps)
-    missing = np.flatnonzero(~np.all(np.isfinite(gt), axis=1))
-    if len(missing):
-        raise InputError(f"{source}: --pose-source groundtruth needs a ground-truth pose for every "
-                         f"frame; {len(missing)} frame(s) have none within 0.02 s (first: frame "
-                         f"{int(missing[0])}, t = {seq.timestamps[missing[0]]:.6f})")
-    M = np.array([SE3.from_tum(*g).matrix() for g in gt])
-    return np.linalg.inv(M[0]) @ M
-
-
 def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
+    from .datasets.groundtruth import groundtruth_matrices
     from .opencl import default_runtime
+    from .outputs import write_outputs
     from .progress import Progress
-    from .slam import MonocularSystem, write_slam_outputs
-    from .system import DepthSourceSystem, write_outputs
+    from .system import build_system
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -188,7 +173,7 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
     if pose_source == "groundtruth":
         if not getattr(seq, "has_groundtruth", False):
             raise InputError(f"{args.sequence}: --pose-source groundtruth needs groundtruth.txt")
-        gt = _groundtruth_matrices(seq, f"{args.sequence}/groundtruth.txt")
+        gt = groundtruth_matrices(seq, f"{args.sequence}/groundtruth.txt")
     rt = default_runtime(args.device, "tracking" if depth_source == "dataset" else "mapping")
     tparams = tracking_params(args, rt.name)
     quiet = args.quiet if quiet is None else quiet
@@ -196,23 +181,21 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
     info = {"sequence": str(getattr(args, "sequence", "")), "device": rt.name,
             "depth_source": depth_source, "pose_source": pose_source, "tracking_params": tparams,
             "camera": cam}
-    if depth_source == "dataset":
-        system = DepthSourceSystem(rt, seq.camera, tparams)
-    else:
+    mparams = None
+    if depth_source == "mapping":
         mparams = mapping_params(args, rt.name)
         info["mapping_params"] = mparams
         info["seed"] = getattr(args, "seed", 0)
-        system = MonocularSystem(rt, seq.camera, tparams, mparams, pose_source, gt, getattr(args, "seed", 0))
+    system = build_system(rt, seq.camera, pose_source, depth_source, tracking_params=tparams,
+                          mapping_params=mparams, groundtruth=gt, seed=getattr(args, "seed", 0))
     bar = Progress(len(seq), "slam" if depth_source == "mapping" else "tracking", enabled=not quiet)
     t0 = time.perf_counter()
     for i in range(len(seq)):
         rec = system.process(seq[i])
         bar.update(i + 1, f"kf {rec.keyframe_id} {rec.track_ms:5.1f} ms" + (" LOST" if rec.lost else ""))
     bar.close()
-    if depth_source == "dataset":
-        return write_outputs(args.out, system.records, seq, info, time.perf_counter() - t0)
     system.close()
-    return write_slam_outputs(args.out, system, seq, info, time.perf_counter() - t0)
+    return write_outputs(args.out, system, seq, info, time.perf_counter() - t0)
 
 
 def cmd_demo(args) -> int:

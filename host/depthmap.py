@@ -11,17 +11,23 @@ life-cycle kernels:
   regularise -> optional scale normalisation to mean inverse depth 1 -> setDepth (facts 8.4);
 * ``finalize()``: fill holes and regularise, setDepth (facts 8.5);
 * ``tracking_reference(...)``: the tracker's view of the current depth (TrackingReference).
+
+The keyframe it maps is a :class:`lsdflow.keyframes.Keyframe` (its pyramid and counters). An
+``observer`` (any object with ``on_update(inputs)``) passed to the constructor is told the
+inputs of every ``update`` as host arrays (:class:`UpdateInputs`): the replay and ``--compare``
+machinery (:mod:`lsdflow.replay`) and tests use it; without one nothing is read back.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple, Protocol
 
 import numpy as np
 import pyopencl as cl
 
 from .errors import InputError
-from .lie import SE3, Sim3
+from .keyframes import Keyframe
+from .lie import SE3
 from .mapping.codes import FSTAT_SIDEPTH_VALID, STAT_VALID
 from .mapping.lifecycle import MapLifecycle
 from .mapping.pipeline import MappingPipeline, MapUpdateResult
@@ -31,20 +37,6 @@ from .opencl import Runtime
 from .pyramid import FramePyramid, TrackingReference
 
 MF = cl.mem_flags
-
-
-@dataclass
-class KeyframeState:
-    id: int
-    frame_index: int
-    timestamp: float
-    pyramid: FramePyramid
-    pose: Sim3                        #: camera-to-world (scale: the keyframe's depth units)
-    frames_tracked: int = 0           #: numFramesTrackedOnThis
-    frames_mapped: int = 0            #: numMappedOnThis
-    frames_mapped_total: int = 0      #: numMappedOnThisTotal
-    depth_gt: np.ndarray | None = field(default=None, repr=False)
-    image: np.ndarray | None = field(default=None, repr=False)
 
 
 @dataclass
@@ -73,8 +65,24 @@ def tracking_flags_grid(reference: TrackingReference, good: np.ndarray | None, l
     return grid.reshape(cam.height, cam.width)
 
 
+class UpdateInputs(NamedTuple):
+    """The inputs of one ``MappingPipeline.update`` as host arrays (what an observer is told)."""
+
+    records: np.ndarray               #: the keyframe's records before the update
+    kf_image: np.ndarray              #: keyframe image, level 0
+    kf_cache: np.ndarray              #: keyframe cache (fixed-point or float image)
+    ref_cache: np.ndarray             #: reference frame cache
+    flags: np.ndarray | None          #: refPixelWasGood, or None
+    update: np.void                   #: the update's parameter record (make_update)
+
+
+class UpdateObserver(Protocol):
+    def on_update(self, inputs: UpdateInputs) -> None: ...
+
+
 class DepthMap:
-    def __init__(self, rt: Runtime, camera, mapping_params: Mapping[str, Any] | None = None):
+    def __init__(self, rt: Runtime, camera, mapping_params: Mapping[str, Any] | None = None,
+                 observer: UpdateObserver | None = None):
         self.rt = rt
         self.camera = camera
         self.pipe = MappingPipeline(rt, camera, mapping_params)
@@ -82,12 +90,10 @@ class DepthMap:
         n = camera.width * camera.height
         self.records = [cl.Buffer(rt.context, MF.READ_WRITE, MAP_RECORD.itemsize * n) for _ in range(2)]
         self.cur = 0
-        self.keyframe: KeyframeState | None = None
+        self.keyframe: Keyframe | None = None
         self._flags = cl.Buffer(rt.context, MF.READ_WRITE, max(1, (camera.width // 2) * (camera.height // 2)))
         self.last_result: MapUpdateResult | None = None
-        #: when a list, every ``update`` appends its inputs as host arrays (for the benchmark's
-        #: NumPy reference timing and for tests): (records, kf_image, kf_cache, ref_cache, flags, u)
-        self.capture: list | None = None
+        self.observer = observer
 
     # --- buffers ------------------------------------------------------------------------------
     @property
@@ -124,21 +130,21 @@ class DepthMap:
         return self._pass(self.keyframe.pyramid, u)
 
     # --- life cycle ---------------------------------------------------------------------------
-    def init_random(self, kf: KeyframeState, seed: int = 0) -> MapUpdateResult:
+    def init_random(self, kf: Keyframe, seed: int = 0) -> MapUpdateResult:
         """Random initialisation (facts 8.7) on the keyframe's textured pixels, then setDepth."""
         self.keyframe = kf
         self.life.init_random(kf.pyramid.max_gradient(0), self.current, self.camera.width,
                               self.camera.height, seed)
         return self._filters(fill=False, regularize=False)
 
-    def init_empty(self, kf: KeyframeState) -> MapUpdateResult:
+    def init_empty(self, kf: Keyframe) -> MapUpdateResult:
         """No hypotheses at all: every pixel is created by stereo (ground-truth-pose mapping)."""
         self.keyframe = kf
         cl.enqueue_fill_buffer(self.rt.queue, self.current, np.uint8(0), 0,
                                MAP_RECORD.itemsize * self.camera.width * self.camera.height)
         return self._filters(fill=False, regularize=False)
 
-    def init_from_depth(self, kf: KeyframeState, depth: np.ndarray) -> MapUpdateResult:
+    def init_from_depth(self, kf: Keyframe, depth: np.ndarray) -> MapUpdateResult:
         """Initialisation from a metric depth image (facts 8.7, ground-truth variant)."""
         self.keyframe = kf
         d = cl.Buffer(self.rt.context, MF.READ_ONLY | MF.COPY_HOST_PTR,
@@ -174,11 +180,12 @@ class DepthMap:
                         ref_id=float(frame.index), frames_tracked=kf.frames_tracked,
                         frames_mapped=kf.frames_mapped, observe=True, fill=True, regularize=True,
                         use_tracking_flags=use_flags)
-        if self.capture is not None:
+        if self.observer is not None:
             fp = self.pipe.fixed_point
             cache = (lambda p: p.host_fixed(0)) if fp else (lambda p: p.host_image(0))
-            self.capture.append((self.host_records(), kf.pyramid.host_image(0), cache(kf.pyramid),
-                                 cache(frame.pyramid), frame.tracking_flags if use_flags else None, u))
+            self.observer.on_update(UpdateInputs(self.host_records(), kf.pyramid.host_image(0),
+                                                 cache(kf.pyramid), cache(frame.pyramid),
+                                                 frame.tracking_flags if use_flags else None, u))
         res = self._pass(frame.pyramid, u, frame.tracking_flags if use_flags else None)
         kf.frames_mapped += 1
         kf.frames_mapped_total += 1
@@ -188,7 +195,7 @@ class DepthMap:
         """Fill holes and regularise the keyframe one last time, setDepth (facts 8.5)."""
         return self._filters(fill=True, regularize=True)
 
-    def create_keyframe(self, new: KeyframeState, frame_to_old: SE3, tracking_flags: np.ndarray | None,
+    def create_keyframe(self, new: Keyframe, frame_to_old: SE3, tracking_flags: np.ndarray | None,
                         normalize_scale: bool) -> tuple[float, list[MapUpdateResult]]:
         """Propagate the current keyframe's depth into ``new`` (facts 8.3-8.4).
 

@@ -1,64 +1,86 @@
-"""The sequential SLAM loop over a camera sequence (facts 14), and its outputs.
+"""The sequential SLAM loop over a camera sequence (facts 14): one system, pluggable sources.
 
-Modes (``depth_source``):
+:class:`SlamSystem` runs every mode. What differs between the modes is two strategy objects:
 
-* ``dataset``: keyframes take their inverse depth from the sequence's depth images
-  (idepth = 1/depth, variance 1e-4 as LSD-SLAM's ground-truth initialisation, facts 8.7), on the
-  pixels whose max-gradient reaches minUseGrad (the pixels semi-dense mapping would estimate).
-  Depth is metric, so the trajectory is too.
+* the **pose source** (``--pose-source``): :class:`TrackerPoses` (``track``: the LM tracker on
+  the current keyframe, starting from the last frame's pose relative to it, constant position,
+  facts 4.2) or :class:`GroundTruthPoses` (``groundtruth``: the sequence's poses, world = first
+  camera; one pass of the tracking core at the true pose still provides refPixelWasGood and the
+  point usage for the keyframe score). Ground-truth poses are metric;
+* the **depth source** (``--depth-source``): :class:`lsdflow.mapper.MappedDepth` (``mapping``:
+  the mapping core estimates the keyframe's depth, LSD-SLAM's mapping thread) or
+  :class:`DatasetDepth` (``dataset``: the keyframe's inverse depth comes from the sequence's
+  depth image, idepth = 1/depth with variance 1e-4 as LSD-SLAM's ground-truth initialisation,
+  facts 8.7, on the pixels whose max-gradient reaches minUseGrad; metric).
 
-Per frame: build the device pyramid; track against the current keyframe starting from the last
-frame's pose relative to it (constant position, facts 4.2); decide on a keyframe change with the
-keyframe-distance score (facts 9.1-9.2); a new keyframe is made from the latest frame.
+The keyframe policy is one place, :class:`KeyframePolicy`: the keyframe-distance score and its
+threshold (facts 9.1-9.2), asked only after more than MIN_NUM_MAPPED mapping updates on the
+keyframe (with dataset depth there is no mapping: the frames tracked on it stand in for them);
+tracking loss (facts 4.7): divergence always, a bad track only after the initialisation phase
+(5 keyframes). A keyframe change, once due, is made from the latest frame that can be one (with
+dataset depth: one with a depth image). LSD-SLAM would start its relocaliser on a lost frame;
+here the lost frame keeps the last pose, is not mapped, and with dataset depth a keyframe is
+re-initialised there from the frame's own depth when it has any.
 
-Tracking loss (facts 4.7): divergence always; a bad track only after the initialisation phase
-(5 keyframes). LSD-SLAM would start its relocaliser; in ``dataset`` mode we instead keep the
-last pose for the lost frame and re-initialise a keyframe there from the frame's own depth.
-
-Outputs (:func:`write_outputs`), written all or nothing (staged, then moved into place):
-``trajectory.txt`` (TUM format, camera-to-world, one line per input frame, world = first camera),
-``stats.json`` (per frame and totals), ``eval.json`` (when the sequence has ground truth),
-``trajectory.png`` and ``tracking_ms.png``.
+Poses live in the keyframe store (:class:`lsdflow.keyframes.KeyframeStore`, ``system.store``):
+keyframes with Sim(3) poses, every frame relative to its parent keyframe; trajectories are derived
+from it. The per-frame statistics are :class:`FrameRecord` (``system.records``); the outputs of
+every mode are written by :func:`lsdflow.outputs.write_outputs`.
 """
 from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
 from . import constants as C
 from .errors import InputError
-from .io import staged_outputs, write_json
-from .lie import SE3
+from .keyframes import Keyframe, KeyframeStore
+from .lie import SE3, Sim3
+from .mapper import MappedDepth
 from .opencl import Runtime
 from .pyramid import FramePyramid, TrackingReference
-from .tracker import DeviceEvaluator, SE3Tracker, TrackOutcome
+from .tracker import DeviceEvaluator, SE3Tracker
 from .tracking.pipeline import TrackingPipeline
 
 
-@dataclass
-class Keyframe:
-    id: int
-    frame_index: int
-    timestamp: float
-    pose: SE3                     #: camera-to-world
-    pyramid: FramePyramid
-    reference: TrackingReference
-    frames_tracked: int = 0
+# --- the keyframe policy -------------------------------------------------------------------------
+class KeyframePolicy:
+    """When a frame is lost and when a new keyframe is due (facts 4.7, 9.1-9.2)."""
 
-    @property
-    def keypoints(self) -> int:
-        return self.reference.level(C.SE3_TRACKING_MIN_LEVEL).n
+    @staticmethod
+    def threshold(n_finished: int) -> float:
+        """minVal of facts 9.2 for N finished keyframes."""
+        v = min(0.2 + n_finished * 0.8 / C.INITIALIZATION_PHASE_COUNT, 1.0)
+        return v * 0.7 if n_finished < C.INITIALIZATION_PHASE_COUNT else v
+
+    @staticmethod
+    def score(frame_to_kf: SE3, mean_idepth: float, usage: float) -> float:
+        """score(d^2, u) = d^2 KFDistWeight^2 + (1 - u)^2 KFUsageWeight^2 (facts 9.1)."""
+        d = frame_to_kf.t * mean_idepth
+        return float(d @ d) * C.KF_DIST_WEIGHT ** 2 + (1.0 - usage) ** 2 * C.KF_USAGE_WEIGHT ** 2
+
+    @staticmethod
+    def lost(diverged: bool, good: bool, n_keyframes: int) -> bool:
+        """Divergence always; a bad track once the map has more than the initialisation phase's
+        keyframes (facts 4.7)."""
+        return diverged or (n_keyframes > C.INITIALIZATION_PHASE_COUNT and not good)
+
+    def keyframe_due(self, score: float, mapped_updates: int, n_finished: int) -> bool:
+        """Facts 9.2: after more than MIN_NUM_MAPPED mapping updates on the keyframe, a score
+        above the threshold for ``n_finished`` earlier keyframes asks for a new keyframe."""
+        return mapped_updates > C.MIN_NUM_MAPPED and score > self.threshold(n_finished)
 
 
+# --- per-frame records ---------------------------------------------------------------------------
 @dataclass
 class FrameRecord:
+    """Statistics of one frame (``stats.json``). Its pose is the store's (:attr:`scaled_pose`)."""
+
     index: int
     timestamp: float
-    pose: SE3 = field(repr=False)
     keyframe_id: int
     new_keyframe: bool = False
     lost: bool = False
@@ -74,168 +96,300 @@ class FrameRecord:
     usage: float = 0.0
     kf_score: float = 0.0
 
+    @property
+    def scaled_pose(self) -> Sim3:
+        """Camera-to-world, derived from the keyframe store (in the map's units)."""
+        return self._store.world_pose(self.index)
+
+    @property
+    def pose(self) -> SE3:
+        return self.scaled_pose.to_se3()
+
     def as_json(self) -> dict:
         d = asdict(self)
-        d.pop("pose")
         d["iterations"] = {str(k): v for k, v in self.iterations.items()}
         d["evaluations"] = {str(k): v for k, v in self.evaluations.items()}
         return d
 
 
-def keyframe_threshold(n_finished: int) -> float:
-    """minVal of facts 9.2 for N finished keyframes."""
-    v = min(0.2 + n_finished * 0.8 / C.INITIALIZATION_PHASE_COUNT, 1.0)
-    return v * 0.7 if n_finished < C.INITIALIZATION_PHASE_COUNT else v
+@dataclass
+class PoseEstimate:
+    """A pose source's answer for one frame."""
+
+    frame_to_kf: SE3                #: the frame's pose relative to the keyframe (its units)
+    diverged: bool
+    good: bool                      #: trackingWasGood
+    good_flags: np.ndarray | None   #: level-1 refPixelWasGood per keypoint
+    usage: float                    #: pointUsage
+    residual: float                 #: initialTrackedResidual
+    ms: float                       #: tracking time
+    iterations: dict
+    evaluations: dict
+    good_count: int
+    bad_count: int
+    n_in: int
 
 
-def keyframe_score(frame_to_kf: SE3, mean_idepth: float, usage: float) -> float:
-    """score(d^2, u) = d^2 KFDistWeight^2 + (1 - u)^2 KFUsageWeight^2 (facts 9.1)."""
-    d = frame_to_kf.t * mean_idepth
-    return float(d @ d) * C.KF_DIST_WEIGHT ** 2 + (1.0 - usage) ** 2 * C.KF_USAGE_WEIGHT ** 2
+# --- pose sources --------------------------------------------------------------------------------
+class TrackerPoses:
+    """``track``: the LM tracker (facts 4) on the current keyframe."""
+
+    name = "track"
+    metric = False                  #: the poses have the map's arbitrary scale
+
+    def __init__(self, tracker: SE3Tracker | None = None):
+        self.tracker = tracker or SE3Tracker()
+
+    def bind(self, tracking: TrackingPipeline) -> None:
+        self.tracking = tracking
+
+    def first_pose(self, frame) -> Sim3:
+        return Sim3()
+
+    def estimate(self, kf: Keyframe, pyramid: FramePyramid, frame, prior: SE3) -> PoseEstimate:
+        """Track ``frame`` on ``kf`` from ``prior`` (keyframe -> frame)."""
+        out = self.tracker.track(DeviceEvaluator(self.tracking, kf.reference, pyramid), prior)
+        return PoseEstimate(out.frame_to_keyframe, out.diverged, out.good, out.good_flags, out.usage,
+                            out.initial_tracked_residual, out.time_ms, out.iterations, out.evaluations,
+                            out.good_count, out.bad_count, out.n_in)
 
 
-class DepthSourceSystem:
-    """Tracking on keyframes whose depth comes from the dataset (see module docstring)."""
+class GroundTruthPoses:
+    """``groundtruth``: the sequence's poses, (N, 4, 4) camera-to-world per frame index with
+    world = the first camera (:func:`lsdflow.datasets.groundtruth.groundtruth_matrices`)."""
 
-    def __init__(self, rt: Runtime, camera, tracking_params: Mapping[str, Any] | None = None,
-                 min_grad: float = C.MIN_USE_GRAD):
-        self.rt = rt
-        self.camera = camera
-        self.pipeline = TrackingPipeline(rt, tracking_params)
-        self.tracker = SE3Tracker()
+    name = "groundtruth"
+    metric = True
+
+    def __init__(self, poses: np.ndarray):
+        self.poses = poses
+
+    def bind(self, tracking: TrackingPipeline) -> None:
+        self.tracking = tracking
+
+    def first_pose(self, frame) -> Sim3:
+        return Sim3.from_se3(SE3.from_matrix(self.poses[frame.index]))
+
+    def estimate(self, kf: Keyframe, pyramid: FramePyramid, frame, prior: SE3) -> PoseEstimate:
+        T_w_frame = SE3.from_matrix(self.poses[frame.index])
+        frame_to_kf = kf.pose.to_se3().inverse() @ T_w_frame
+        T = frame_to_kf.inverse()
+        ref = kf.reference
+        t1 = time.perf_counter()
+        res = self.tracking.evaluate(ref.level(1), pyramid.tracking_frame(1, self.tracking.fixed_point),
+                                     pyramid.cameras[1], T.R, T.t)
+        flags = DeviceEvaluator(self.tracking, ref, pyramid).good_flags(1)
+        ms = (time.perf_counter() - t1) * 1e3
+        # initialTrackedResidual at the true pose; 0 while the map has no points yet
+        residual = res.error / res.usage if (res.usage > 0 and np.isfinite(res.error)) else 0.0
+        return PoseEstimate(frame_to_kf, False, True, flags, res.usage, residual, ms, {1: 0}, {1: 1},
+                            res.good, res.bad, res.n_in)
+
+
+# --- the dataset depth source --------------------------------------------------------------------
+def _has_depth(frame) -> bool:
+    return frame.depth is not None and bool(np.any(frame.depth > 0))
+
+
+class DatasetDepth:
+    """``dataset``: every keyframe's depth from its frame's depth image (see the module docstring);
+    a keyframe can only be made from a frame that has one."""
+
+    name = "dataset"
+    maps = False
+    #: the record of a frame made a keyframe reports the new keyframe's keypoints
+    new_keyframe_keypoints_in_record = True
+
+    def __init__(self, min_grad: float = C.MIN_USE_GRAD):
         self.min_grad = min_grad
         self.keyframe: Keyframe | None = None
-        self.keyframes: list[Keyframe] = []
-        self.records: list[FrameRecord] = []
-        self._last_frame_to_kf = SE3()
-        self._pending_keyframe = False
 
-    # --- keyframes ----------------------------------------------------------------------------
-    def _make_keyframe(self, frame, pyramid: FramePyramid, pose: SE3) -> Keyframe:
-        ref = TrackingReference.from_depth(self.rt, pyramid, frame.depth, self.pipeline.compute_units,
-                                           self.pipeline.unroll, min_grad=self.min_grad)
-        kf = Keyframe(len(self.keyframes), frame.index, frame.timestamp, pose, pyramid, ref)
-        self.keyframes.append(kf)
+    def bind(self, rt: Runtime, camera, tracking: TrackingPipeline, metric_poses: bool) -> None:
+        self.rt = rt
+        self.tracking = tracking
+
+    @property
+    def pyramid_fixed_point(self) -> bool:
+        return self.tracking.fixed_point
+
+    def _make(self, kf_id: int, frame, pyramid: FramePyramid, pose: Sim3) -> Keyframe:
+        ref = TrackingReference.from_depth(self.rt, pyramid, frame.depth, self.tracking.compute_units,
+                                           self.tracking.unroll, min_grad=self.min_grad)
+        none = ~(ref.var0_host > 0)
+        kf = Keyframe(kf_id, frame.index, frame.timestamp, pose, pyramid,
+                      image=np.asarray(frame.image, np.float32), depth_gt=frame.depth,
+                      idepth=np.where(none, np.nan, ref.idepth0_host).astype(np.float32),
+                      var=np.where(none, np.nan, ref.var0_host).astype(np.float32),
+                      reference=ref, finished=True)
         self.keyframe = kf
-        self._last_frame_to_kf = SE3()
-        self._pending_keyframe = False
         return kf
 
-    @staticmethod
-    def _has_depth(frame) -> bool:
-        return frame.depth is not None and bool(np.any(frame.depth > 0))
+    def mapped_updates(self, kf: Keyframe) -> int:
+        """No mapping: the frames tracked on the keyframe stand in for its mapping updates."""
+        return kf.frames_attached
+
+    def first_keyframe(self, frame, pyramid: FramePyramid, pose: Sim3) -> Keyframe:
+        if not _has_depth(frame):
+            raise InputError(f"frame {frame.index} ({frame.path}) has no depth image: the "
+                             "dataset depth source needs depth for the first frame")
+        return self._make(0, frame, pyramid, pose)
+
+    def on_lost(self, frame, pyramid: FramePyramid, pose: Sim3) -> Keyframe | None:
+        """Re-initialise a keyframe at the lost frame's (kept) pose from its own depth, if any."""
+        return self._make(self.keyframe.id + 1, frame, pyramid, pose) if _has_depth(frame) else None
+
+    def on_tracked(self, frame, pyramid: FramePyramid, kf: Keyframe, est: PoseEstimate, pose: Sim3,
+                   make_keyframe: bool) -> Keyframe | None:
+        if make_keyframe and _has_depth(frame):
+            return self._make(kf.id + 1, frame, pyramid, pose)
+        return None
+
+    def close(self) -> None:
+        pass
+
+
+# --- the system ----------------------------------------------------------------------------------
+class SlamSystem:
+    """See the module docstring. ``process(frame)`` per input frame, then ``close()``."""
+
+    def __init__(self, rt: Runtime, camera, pose_source, depth_source,
+                 tracking_params: Mapping[str, Any] | None = None,
+                 policy: KeyframePolicy | None = None):
+        self.rt = rt
+        self.camera = camera
+        self.tracking = TrackingPipeline(rt, tracking_params)
+        self.pose_source = pose_source
+        self.depth_source = depth_source
+        self.policy = policy or KeyframePolicy()
+        pose_source.bind(self.tracking)
+        depth_source.bind(rt, camera, self.tracking, pose_source.metric)
+        self.store = KeyframeStore()
+        self.records: list[FrameRecord] = []
+        self._last_frame_to_kf = SE3()     #: the last tracked frame's pose relative to the keyframe
+        self._keyframe_due = False
+
+    # --- views --------------------------------------------------------------------------------
+    @property
+    def keyframe(self) -> Keyframe | None:
+        """The current keyframe (the latest one)."""
+        return self.store.latest
+
+    @property
+    def finished(self) -> list[Keyframe]:
+        """Keyframes whose depth is final, in order of id."""
+        return [kf for kf in self.store if kf.finished]
+
+    @property
+    def motion_prior(self) -> SE3:
+        """Where tracking of the next frame starts: the last frame's pose, keyframe -> frame."""
+        return self._last_frame_to_kf.inverse()
+
+    @property
+    def tracker(self) -> SE3Tracker:
+        return self.pose_source.tracker
+
+    @tracker.setter
+    def tracker(self, tracker: SE3Tracker) -> None:
+        self.pose_source.tracker = tracker
+
+    @property
+    def depth(self):
+        """The mapping depth source's device map (None with dataset depth)."""
+        return getattr(self.depth_source, "depth", None)
+
+    @property
+    def map_records(self) -> list:
+        """The mapping iterations (empty with dataset depth)."""
+        return getattr(self.depth_source, "map_records", [])
 
     # --- one frame ----------------------------------------------------------------------------
-    def process(self, frame) -> FrameRecord:
-        t0 = time.perf_counter()
-        pyramid = FramePyramid(self.rt, frame.camera, fixed_point=self.pipeline.fixed_point)
-        pyramid.load(frame.image)
-        self.rt.queue.finish()  # pyramid time is the pyramid's, not charged to tracking
-        pyr_ms = (time.perf_counter() - t0) * 1e3
-
-        if self.keyframe is None:
-            if not self._has_depth(frame):
-                raise InputError(f"frame {frame.index} ({frame.path}) has no depth image: the "
-                                 "dataset depth source needs depth for the first frame")
-            kf = self._make_keyframe(frame, pyramid, SE3())
-            rec = FrameRecord(frame.index, frame.timestamp, SE3(), kf.id, new_keyframe=True,
-                              pyramid_ms=pyr_ms, keypoints=kf.keypoints)
-            self.records.append(rec)
-            return rec
-
-        kf = self.keyframe
-        T_init = self._last_frame_to_kf.inverse()  # keyframe -> frame
-        out: TrackOutcome = self.tracker.track(DeviceEvaluator(self.pipeline, kf.reference, pyramid), T_init)
-        lost = out.diverged or (len(self.keyframes) > C.INITIALIZATION_PHASE_COUNT and not out.good)
-        rec = FrameRecord(frame.index, frame.timestamp, SE3(), kf.id, lost=lost, track_ms=out.time_ms,
-                          pyramid_ms=pyr_ms, iterations=out.iterations, evaluations=out.evaluations,
-                          good=out.good_count, bad=out.bad_count, n_in=out.n_in,
-                          keypoints=kf.keypoints, usage=out.usage)
-        if lost:
-            # keep the last pose; re-initialise from this frame's own depth if it has any
-            prev = self.records[-1].pose
-            rec.pose = prev
-            if self._has_depth(frame):
-                new = self._make_keyframe(frame, pyramid, prev)
-                rec.keyframe_id, rec.new_keyframe, rec.reinitialised = new.id, True, True
-                rec.keypoints = new.keypoints
-            self.records.append(rec)
-            return rec
-
-        frame_to_kf = out.frame_to_keyframe
-        rec.pose = kf.pose @ frame_to_kf
-        kf.frames_tracked += 1
-        self._last_frame_to_kf = frame_to_kf
-        rec.kf_score = keyframe_score(frame_to_kf, kf.reference.mean_idepth, out.usage)
-        n_finished = len(self.keyframes) - 1
-        # facts 9.2 evaluates only after more than MIN_NUM_MAPPED mapping updates on the keyframe;
-        # with dataset depth there is no mapping, so frames tracked on it stand in for them
-        if kf.frames_tracked > C.MIN_NUM_MAPPED and rec.kf_score > keyframe_threshold(n_finished):
-            self._pending_keyframe = True
-        if self._pending_keyframe and self._has_depth(frame):
-            new = self._make_keyframe(frame, pyramid, rec.pose)
-            rec.keyframe_id, rec.new_keyframe, rec.keypoints = new.id, True, new.keypoints
+    def _record(self, rec: FrameRecord) -> FrameRecord:
+        rec._store = self.store
         self.records.append(rec)
         return rec
 
+    def _new_keyframe(self, kf: Keyframe) -> None:
+        self.store.add_keyframe(kf)
+        self._last_frame_to_kf = SE3()
+        self._keyframe_due = False
 
-# --- outputs -------------------------------------------------------------------------------------
-def _summary(records: list[FrameRecord], wall_s: float) -> dict:
-    tracked = [r for r in records if r.evaluations]
-    ms = np.array([r.track_ms for r in tracked]) if tracked else np.zeros(0)
-    out = {
-        "frames": len(records),
-        "keyframes": len({r.keyframe_id for r in records}),
-        "lost_frames": sum(r.lost for r in records),
-        "reinitialisations": sum(r.reinitialised for r in records),
-        "wall_s": wall_s,
-        "fps": len(records) / wall_s if wall_s > 0 else 0.0,
-    }
-    if len(ms):
-        out.update(track_ms_mean=float(ms.mean()), track_ms_median=float(np.median(ms)),
-                   track_ms_p95=float(np.percentile(ms, 95)), track_ms_max=float(ms.max()),
-                   evaluations_mean=float(np.mean([sum(r.evaluations.values()) for r in tracked])))
-    return out
+    def process(self, frame) -> FrameRecord:
+        t0 = time.perf_counter()
+        pyramid = FramePyramid(self.rt, frame.camera, fixed_point=self.depth_source.pyramid_fixed_point)
+        pyramid.load(frame.image)
+        self.rt.queue.finish()  # pyramid time is the pyramid's, not charged to tracking or mapping
+        pyr_ms = (time.perf_counter() - t0) * 1e3
+        store = self.store
+
+        if self.keyframe is None:
+            kf = self.depth_source.first_keyframe(frame, pyramid, self.pose_source.first_pose(frame))
+            self._new_keyframe(kf)
+            store.add_frame(frame.index, frame.timestamp, kf.id, None)
+            return self._record(FrameRecord(frame.index, frame.timestamp, kf.id, new_keyframe=True,
+                                            pyramid_ms=pyr_ms, keypoints=kf.keypoints))
+
+        kf = self.keyframe
+        est = self.pose_source.estimate(kf, pyramid, frame, self.motion_prior)
+        lost = self.policy.lost(est.diverged, est.good, len(store))
+        rec = FrameRecord(frame.index, frame.timestamp, kf.id, lost=lost, track_ms=est.ms,
+                          pyramid_ms=pyr_ms, iterations=est.iterations, evaluations=est.evaluations,
+                          good=est.good_count, bad=est.bad_count, n_in=est.n_in,
+                          keypoints=kf.keypoints, usage=est.usage)
+        if lost:
+            last = store.last_frame
+            new = self.depth_source.on_lost(frame, pyramid, store.world_pose(last))
+            if new is not None:
+                self._new_keyframe(new)
+                store.add_frame(frame.index, frame.timestamp, new.id, None, lost=True)
+                rec.keyframe_id, rec.new_keyframe, rec.reinitialised = new.id, True, True
+                rec.keypoints = new.keypoints
+            else:  # the last pose, kept relative to the same keyframe
+                store.add_frame(frame.index, frame.timestamp, last.parent_id, last.pose_in_parent, lost=True)
+            return self._record(rec)
+
+        frame_to_kf = est.frame_to_kf
+        if est.good:
+            kf.frames_tracked += 1
+        kf.frames_attached += 1
+        self._last_frame_to_kf = frame_to_kf
+        rec.kf_score = self.policy.score(frame_to_kf, kf.reference.mean_idepth, est.usage)
+        if self.policy.keyframe_due(rec.kf_score, self.depth_source.mapped_updates(kf), len(store) - 1):
+            self._keyframe_due = True
+        new = self.depth_source.on_tracked(frame, pyramid, kf, est, kf.pose @ Sim3.from_se3(frame_to_kf),
+                                           self._keyframe_due)
+        if new is not None:
+            self._new_keyframe(new)
+            store.add_frame(frame.index, frame.timestamp, new.id, None)
+            rec.keyframe_id, rec.new_keyframe = new.id, True
+            if self.depth_source.new_keyframe_keypoints_in_record:
+                rec.keypoints = new.keypoints
+        else:
+            store.add_frame(frame.index, frame.timestamp, kf.id, frame_to_kf)
+        return self._record(rec)
+
+    def close(self) -> None:
+        """End of the sequence (the mapping depth source finalises its keyframe)."""
+        self.depth_source.close()
 
 
-def write_outputs(out_dir: Path, records: list[FrameRecord], sequence, run_info: dict,
-                  wall_s: float) -> dict:
-    """Write trajectory.txt, stats.json, eval.json (with ground truth) and plots; return the summary.
-
-    All or nothing: everything that reads input (the ground truth) is computed before the first
-    file is written; the files are then written into a staging folder inside ``out_dir`` and
-    moved into place only when all of them exist. A failure leaves no new file behind, and
-    ``out_dir`` itself is removed again if this call created it.
-    """
-    from . import plots
-    from .evaluate import evaluate_trajectory, transform_trajectory, write_tum_trajectory
-
-    stamps = np.array([r.timestamp for r in records])
-    poses = np.array([r.pose.to_tum() for r in records])
-    summary = _summary(records, wall_s)
-    result = {"summary": summary}
-    ev = None
-    named = {"estimate": poses[:, :3]}
-    if getattr(sequence, "has_groundtruth", False):
-        gt = sequence.groundtruth_for(stamps)
-        ok = np.all(np.isfinite(gt), axis=1)
-        if np.count_nonzero(ok) >= 2:
-            ev = evaluate_trajectory(stamps, poses, stamps[ok], gt[ok], align="se3")
-            ev["align"] = "se3"
-            result["eval"] = ev
-            R = np.array(ev["ate_alignment"])[:3, :3]
-            t = np.array(ev["ate_alignment"])[:3, 3]
-            named = {"estimate (SE3-aligned)": transform_trajectory(poses, R, t)[:, :3],
-                     "ground truth": gt[ok][:, :3]}
-    stats = {"run": run_info, "summary": summary, "frames": [r.as_json() for r in records]}
-
-    with staged_outputs(out_dir) as stage:
-        write_tum_trajectory(stage / "trajectory.txt", stamps, poses)
-        plots.plot_series(stage / "tracking_ms.png", [r.index for r in records],
-                          {"track_ms": [r.track_ms for r in records]},
-                          "tracking time per frame (all LM iterations, levels 4..1)", "frame", "ms")
-        plots.plot_trajectories(stage / "trajectory.png", named, "trajectory (top view)")
-        if ev is not None:
-            write_json(stage / "eval.json", ev)
-        write_json(stage / "stats.json", stats)
-    return result
+def build_system(rt: Runtime, camera, pose_source: str = "track", depth_source: str = "mapping", *,
+                 tracking_params: Mapping[str, Any] | None = None,
+                 mapping_params: Mapping[str, Any] | None = None,
+                 groundtruth: np.ndarray | None = None, seed: int = 0, map_observer=None) -> SlamSystem:
+    """The system of a run mode by the CLI's names: ``pose_source`` ``track`` | ``groundtruth``
+    (with ``groundtruth``: (N, 4, 4) camera-to-world, world = first camera), ``depth_source``
+    ``mapping`` (``mapping_params``, ``seed`` of the random initialisation, ``map_observer`` for
+    the DepthMap) | ``dataset``."""
+    if pose_source not in ("track", "groundtruth"):
+        raise ValueError(f"pose_source must be 'track' or 'groundtruth', not {pose_source!r}")
+    if depth_source not in ("mapping", "dataset"):
+        raise ValueError(f"depth_source must be 'mapping' or 'dataset', not {depth_source!r}")
+    if pose_source == "groundtruth" and groundtruth is None:
+        raise ValueError("pose_source 'groundtruth' needs the ground-truth poses")
+    if pose_source == "groundtruth" and depth_source == "dataset":
+        raise ValueError("dataset depth tracks every frame on depth images; it is not combined "
+                         "with ground-truth poses")
+    poses = TrackerPoses() if pose_source == "track" else GroundTruthPoses(groundtruth)
+    depth = (MappedDepth(mapping_params, seed, map_observer) if depth_source == "mapping"
+             else DatasetDepth())
+    return SlamSystem(rt, camera, poses, depth, tracking_params)

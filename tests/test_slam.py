@@ -1,17 +1,18 @@
-"""System-level tests of the mapping side (host/slam.py, host/depthmap.py) on a rendered sequence.
+"""System-level tests of the mapping side (host/system.py, host/mapper.py, host/depthmap.py) on a
+rendered sequence.
 
 One synthetic 640x480 'xyz' sequence (lsdflow.synth.render_sequence: exact depth and poses, the
 textures are sized for 640x480) is rendered once for the module, 40 frames. On it:
 
 * ground-truth poses (``pose_source='groundtruth'``): the first keyframe's depth, built by stereo
   alone from an empty map, converges: coverage and relative inverse-depth error
-  (lsdflow.slam.evaluate_keyframes, metric) within measured bounds, and more updates mean smaller
-  errors and variances;
+  (lsdflow.outputs.evaluate_keyframes, metric) within measured bounds, and more updates mean
+  smaller errors and variances;
 * monocular (``pose_source='track'``): a keyframe change happens, tracking on the propagated map
   keeps going (no frame lost, sane residuals) and the Sim(3)-aligned ATE is small; a converged
   map propagated into a new keyframe with DepthMap.create_keyframe tracks the next frame;
 * MappingQueue (facts 10): push limits, pop_for drops frames of other keyframes, oldest first;
-* bad input, through DepthMap.update / check_frame and through MonocularSystem: NaN poses, zero
+* bad input, through DepthMap.update / check_frame and through SlamSystem: NaN poses, zero
   baseline, blank and saturated reference frames, frames of the wrong size.
 """
 from __future__ import annotations
@@ -25,14 +26,17 @@ import pytest
 
 from lsdflow.datasets import open_sequence
 from lsdflow.datasets.frame import Frame
-from lsdflow.depthmap import DepthMap, KeyframeState, TrackedFrame
+from lsdflow.depthmap import DepthMap, TrackedFrame
 from lsdflow.errors import InputError
 from lsdflow.evaluate import evaluate_trajectory
+from lsdflow.keyframes import Keyframe
 from lsdflow.lie import SE3, Sim3
+from lsdflow.mapper import MappingQueue
 from lsdflow.opencl import Runtime
+from lsdflow.outputs import evaluate_keyframes
 from lsdflow.pyramid import FramePyramid
-from lsdflow.slam import FinishedKeyframe, MappingQueue, MonocularSystem, evaluate_keyframes
 from lsdflow.synth import render_sequence
+from lsdflow.system import SlamSystem, build_system
 from lsdflow.tracker import DeviceEvaluator, SE3Tracker, TrackOutcome
 from lsdflow.tracking.pipeline import TrackingPipeline
 
@@ -100,24 +104,25 @@ def relative(gt_poses, frame: int, keyframe: int) -> SE3:
     return SE3.from_matrix(np.linalg.inv(gt_poses[keyframe]) @ gt_poses[frame])
 
 
-def snapshot(system: MonocularSystem) -> FinishedKeyframe:
-    """The current keyframe's tracking depth as a FinishedKeyframe (for evaluate_keyframes)."""
+def snapshot(system: SlamSystem) -> Keyframe:
+    """The current keyframe's tracking depth as a finished Keyframe (for evaluate_keyframes)."""
     kf = system.keyframe
     idepth, var = system.depth.host_depth()
-    return FinishedKeyframe(kf.id, kf.frame_index, kf.timestamp, kf.pose, idepth, var, kf.image,
-                            kf.depth_gt, kf.frames_mapped_total)
+    return Keyframe(kf.id, kf.frame_index, kf.timestamp, kf.pose, idepth=idepth, var=var,
+                    image=kf.image, depth_gt=kf.depth_gt,
+                    frames_mapped_total=kf.frames_mapped_total, finished=True)
 
 
 @dataclass
 class GtRun:
-    system: MonocularSystem
-    early: FinishedKeyframe          #: keyframe 0 after GT_EARLY updates
-    final: FinishedKeyframe          #: keyframe 0 after GT_FRAMES - 1 updates and finalize
+    system: SlamSystem
+    early: Keyframe          #: keyframe 0 after GT_EARLY updates
+    final: Keyframe          #: keyframe 0 after GT_FRAMES - 1 updates and finalize
 
 
 @pytest.fixture(scope="module")
 def gt_run(runtime, seq, gt_poses) -> GtRun:
-    system = MonocularSystem(runtime, seq.camera, pose_source="groundtruth", groundtruth=gt_poses)
+    system = build_system(runtime, seq.camera, pose_source="groundtruth", groundtruth=gt_poses)
     early = None
     for i in range(GT_FRAMES):
         system.process(seq[i])
@@ -142,8 +147,8 @@ class RecordingTracker(SE3Tracker):
 
 
 @pytest.fixture(scope="module")
-def track_run(runtime, seq) -> MonocularSystem:
-    system = MonocularSystem(runtime, seq.camera, pose_source="track")
+def track_run(runtime, seq) -> SlamSystem:
+    system = build_system(runtime, seq.camera, pose_source="track")
     system.tracker = RecordingTracker()
     for i in range(FRAMES):
         system.process(seq[i])
@@ -177,7 +182,7 @@ def test_more_updates_reduce_depth_error_and_variance(gt_run):
 
 
 # ------------------------------------------------------------------------ monocular SLAM ----
-def _first_change(system: MonocularSystem) -> int:
+def _first_change(system: SlamSystem) -> int:
     changes = [r.index for r in system.records[1:] if r.new_keyframe]
     assert changes, "no keyframe change in the run"
     return changes[0]
@@ -234,7 +239,7 @@ def test_propagated_map_tracks_the_next_frame(runtime, seq, gt_poses, gt_run):
     f = seq[new_index]
     pyramid = FramePyramid(runtime, f.camera, fixed_point=True).load(f.image)
     pose = Sim3.from_se3(SE3.from_matrix(gt_poses[new_index]))
-    new = KeyframeState(1, new_index, f.timestamp, pyramid, pose)
+    new = Keyframe(1, new_index, f.timestamp, pose, pyramid)
     scale, _ = dm.create_keyframe(new, relative(gt_poses, new_index, 0), None,
                                   normalize_scale=False)
     assert scale == 1.0
@@ -295,7 +300,7 @@ def test_queue_pop_for_drops_every_frame_of_other_keyframes():
 @dataclass
 class MapFixture:
     dm: DepthMap
-    kf: KeyframeState
+    kf: Keyframe
     gt_poses: np.ndarray
     runtime: Runtime
 
@@ -307,7 +312,7 @@ class MapFixture:
 def map_fixture(runtime, seq, gt_poses) -> MapFixture:
     f = seq[0]
     pyramid = FramePyramid(runtime, f.camera, fixed_point=True).load(f.image)
-    kf = KeyframeState(0, 0, f.timestamp, pyramid, Sim3(), image=f.image, depth_gt=f.depth)
+    kf = Keyframe(0, 0, f.timestamp, Sim3(), pyramid, image=f.image, depth_gt=f.depth)
     return MapFixture(DepthMap(runtime, seq.camera), kf, gt_poses, runtime)
 
 
@@ -422,7 +427,7 @@ def _small_frame(frame: Frame) -> Frame:
 
 
 def test_system_skips_an_unusable_reference_frame_and_continues(runtime, seq, gt_poses, capsys):
-    system = MonocularSystem(runtime, seq.camera, pose_source="groundtruth", groundtruth=gt_poses)
+    system = build_system(runtime, seq.camera, pose_source="groundtruth", groundtruth=gt_poses)
     bad = 4
     for i in range(7):
         system.process(_small_frame(seq[i]) if i == bad else seq[i])
@@ -435,3 +440,29 @@ def test_system_skips_an_unusable_reference_frame_and_continues(runtime, seq, gt
     assert "320x240" in skipped.stats["reason"]
     assert len(system.records) == 7 and not any(r.lost for r in system.records)
     assert system.keyframe.frames_mapped == 5, "the skipped frame is not counted as mapped"
+
+
+# --------------------------------------------------------------------- the keyframe store ----
+def test_monocular_trajectory_is_derived_from_the_keyframe_store(track_run):
+    """Every frame's pose is kept relative to its keyframe: moving keyframe 1 moves exactly the
+    frames on it (the records' poses too), and its finished depth is found by its id."""
+    store = track_run.store
+    assert [f.index for f in store.frames] == [r.index for r in track_run.records]
+    assert [f.parent_id for f in store.frames] == [r.keyframe_id for r in track_run.records]
+    kf1 = store.keyframe(1)
+    assert kf1.frame_index == _first_change(track_run)
+    assert store.frame(kf1.frame_index).pose_in_parent is None, "a keyframe's own frame"
+    assert kf1.idepth is track_run.finished[1].idepth and np.isfinite(kf1.idepth).any()
+    on1 = [i for i, f in enumerate(store.frames) if f.parent_id == 1]
+    _, before = store.trajectory()
+    old = kf1.pose
+    store.set_keyframe_pose(1, Sim3(np.eye(3), [0.1, 0.0, 0.0]) @ old)
+    try:
+        _, after = store.trajectory()
+        assert len(on1) > 5
+        assert np.allclose(after[on1, :3], before[on1, :3] + [0.1, 0.0, 0.0], atol=1e-12)
+        assert np.allclose(track_run.records[on1[-1]].scaled_pose.t, after[on1[-1], :3])
+        others = [i for i in range(len(store.frames)) if i not in on1]
+        assert np.array_equal(after[others], before[others])
+    finally:
+        store.set_keyframe_pose(1, old)

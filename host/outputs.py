@@ -1,0 +1,178 @@
+"""The outputs of a run, one writer for every mode (:func:`write_outputs`), and their evaluation.
+
+Every mode writes, all or nothing (staged, then moved into place):
+
+* ``trajectory.txt``: TUM format, camera-to-world, one line per input frame, world = the first
+  camera, derived from the keyframe store (with mapping depth in the first keyframe's arbitrary
+  units unless the poses are metric);
+* ``stats.json``: the run's settings, a summary, one record per frame (and per mapping iteration);
+* ``eval.json``: with dataset depth the trajectory's accuracy against the ground truth (SE(3)
+  alignment; only when the sequence has one); with mapping depth ``depth`` (every finished
+  keyframe's inverse depth against its depth image, :func:`evaluate_keyframes`) and, with
+  tracked poses and ground truth, ``trajectory`` (Sim(3) alignment: the scale is arbitrary);
+* ``trajectory.png``, ``tracking_ms.png``;
+* with mapping depth also ``keyframes.txt`` and ``keyframes/`` (every finished keyframe's pose,
+  inverse depth, variance), ``scan_heatmap.png`` and ``mapping_ms.png``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .keyframes import Keyframe, tum_row
+
+
+def _percentiles(values) -> dict:
+    a = np.asarray(values, np.float64)
+    if a.size == 0:
+        return {}
+    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
+            "p99": float(np.percentile(a, 99)), "mean": float(a.mean()), "max": float(a.max())}
+
+
+def summarize(records: list, wall_s: float) -> dict:
+    """Frames, keyframes, losses, speed and tracking-time figures of a run's frame records."""
+    tracked = [r for r in records if r.evaluations]
+    ms = np.array([r.track_ms for r in tracked]) if tracked else np.zeros(0)
+    out = {
+        "frames": len(records),
+        "keyframes": len({r.keyframe_id for r in records}),
+        "lost_frames": sum(r.lost for r in records),
+        "reinitialisations": sum(r.reinitialised for r in records),
+        "wall_s": wall_s,
+        "fps": len(records) / wall_s if wall_s > 0 else 0.0,
+    }
+    if len(ms):
+        out.update(track_ms_mean=float(ms.mean()), track_ms_median=float(np.median(ms)),
+                   track_ms_p95=float(np.percentile(ms, 95)), track_ms_max=float(ms.max()),
+                   evaluations_mean=float(np.mean([sum(r.evaluations.values()) for r in tracked])))
+    return out
+
+
+def evaluate_keyframes(finished: list[Keyframe], metric: bool) -> dict:
+    """Depth accuracy of every finished keyframe against its depth image.
+
+    ``metric``: the map is in metres (ground-truth poses); otherwise each keyframe's estimate is
+    first scaled by the median of rho_gt / rho (monocular maps have an arbitrary scale).
+    """
+    from .mapping_io import depth_error_stats
+
+    per_kf, rel_all, cov = [], [], []
+    for kf in finished:
+        scale = 1.0
+        if not metric and kf.depth_gt is not None:
+            ok = np.isfinite(kf.idepth) & (kf.depth_gt > 0) & (np.abs(kf.idepth) > 1e-6)
+            if np.any(ok):
+                scale = float(np.median((1.0 / kf.depth_gt[ok]) / kf.idepth[ok]))
+        st = depth_error_stats(kf.idepth, kf.depth_gt, scale)
+        st.update(id=kf.id, frame=kf.frame_index, timestamp=kf.timestamp, scale_applied=scale,
+                  mapping_updates=kf.updates)
+        per_kf.append(st)
+        cov.append(st["coverage"])
+        if kf.depth_gt is not None:
+            est = kf.idepth * scale
+            ok = np.isfinite(est) & (kf.depth_gt > 0)
+            rho = 1.0 / kf.depth_gt[ok]
+            rel_all.append(np.abs(est[ok] - rho) / rho)
+    rel = np.concatenate(rel_all) if rel_all else np.zeros(0)
+    overall = {"keyframes": len(finished), "coverage_mean": float(np.mean(cov)) if cov else 0.0,
+               "evaluated_pixels": int(rel.size), "metric": metric}
+    if rel.size:
+        overall.update(rel_err_median=float(np.median(rel)), rel_err_p90=float(np.percentile(rel, 90)),
+                       share_within_10pct=float(np.mean(rel < 0.1)))
+    return {"overall": overall, "keyframes": per_kf}
+
+
+#: poses an alignment needs at least, and the plot label of the aligned estimate
+_ALIGN = {"se3": (2, "estimate (SE3-aligned)"), "sim3": (3, "estimate (Sim3-aligned)")}
+
+
+def _evaluate_trajectory(sequence, stamps: np.ndarray, poses: np.ndarray, align: str):
+    """(eval dict or None, named curves for the plot) against the sequence's ground truth."""
+    from .evaluate import evaluate_trajectory, transform_trajectory
+
+    named = {"estimate": poses[:, :3]}
+    if not getattr(sequence, "has_groundtruth", False):
+        return None, named
+    gt = sequence.groundtruth_for(stamps)
+    ok = np.all(np.isfinite(gt), axis=1)
+    need, label = _ALIGN[align]
+    if np.count_nonzero(ok) < need:
+        return None, named
+    ev = evaluate_trajectory(stamps, poses, stamps[ok], gt[ok], align=align)
+    ev["align"] = align
+    A = np.array(ev["ate_alignment"])
+    s = float(ev.get("ate_scale", 1.0)) if align == "sim3" else 1.0
+    R = A[:3, :3] / s if (align == "sim3" and s > 0) else A[:3, :3]
+    aligned = (transform_trajectory(poses, R, A[:3, 3], s) if align == "sim3"
+               else transform_trajectory(poses, R, A[:3, 3]))
+    return ev, {label: aligned[:, :3], "ground truth": gt[ok][:, :3]}
+
+
+def write_outputs(out_dir: str | Path, system, sequence, run_info: dict, wall_s: float) -> dict:
+    """Write the run's outputs (module docstring) for ``system`` (a finished
+    :class:`lsdflow.system.SlamSystem`); return ``{"summary": ..., "eval": ...}``.
+
+    All or nothing: everything that reads input (the ground truth) is computed before the first
+    file is written; the files are then written into a staging folder inside ``out_dir`` and
+    moved into place only when all of them exist. A failure leaves no new file behind, and
+    ``out_dir`` itself is removed again if this call created it.
+    """
+    from . import plots
+    from .evaluate import write_tum_trajectory
+    from .io import staged_outputs, write_image, write_json
+    from .mapping_io import heatmap_image, write_keyframe, write_keyframe_list
+
+    records = system.records
+    maps = system.depth_source.maps
+    stamps, poses = system.store.trajectory()
+    summary = summarize(records, wall_s)
+    stats = {"run": run_info, "summary": summary, "frames": [r.as_json() for r in records]}
+    if not maps:
+        # tracking on dataset depth: metric poses, the trajectory is the evaluation
+        ev, named = _evaluate_trajectory(sequence, stamps, poses, "se3")
+        result = {"summary": summary}
+        if ev is not None:
+            result["eval"] = ev
+        track_title = "tracking time per frame (all LM iterations, levels 4..1)"
+    else:
+        updates = [m for m in system.map_records if m.kind == "update"]
+        summary.update({
+            "pose_source": system.pose_source.name,
+            "map_updates": len(updates),
+            "map_ms": _percentiles([m.ms for m in updates]),
+            "keyframe_change_ms": _percentiles([m.ms for m in system.map_records if m.kind == "keyframe"]),
+            "scan_steps_mean": float(np.mean([m.stats["scan_steps_mean"] for m in updates])) if updates else 0.0,
+        })
+        finished = system.finished
+        ev = {"depth": evaluate_keyframes(finished, system.pose_source.metric)}
+        named = {"estimate": poses[:, :3]}
+        if not system.pose_source.metric:  # ground-truth poses need no trajectory evaluation
+            tr, named = _evaluate_trajectory(sequence, stamps, poses, "sim3")
+            if tr is not None:
+                ev["trajectory"] = tr
+        heat = system.depth.pipe.read_heat()
+        stats["map_updates"] = [m.as_json() for m in system.map_records]
+        result = {"summary": summary, "eval": ev}
+        track_title = "tracking time per frame"
+
+    with staged_outputs(out_dir) as stage:
+        write_tum_trajectory(stage / "trajectory.txt", stamps, poses)
+        if maps:
+            write_keyframe_list(stage / "keyframes.txt",
+                                [(kf.id, kf.timestamp, np.array(tum_row(kf.pose))) for kf in finished])
+            for kf in finished:
+                write_keyframe(stage / "keyframes", kf.id, kf.idepth, kf.var, kf.image)
+            write_image(stage / "scan_heatmap.png", heatmap_image(heat))
+            if updates:
+                plots.plot_series(stage / "mapping_ms.png", [m.frame_index for m in updates],
+                                  {"map_ms": [m.ms for m in updates]}, "mapping time per keyframe update",
+                                  "frame", "ms")
+        plots.plot_trajectories(stage / "trajectory.png", named, "trajectory (top view)")
+        plots.plot_series(stage / "tracking_ms.png", [r.index for r in records],
+                          {"track_ms": [r.track_ms for r in records]}, track_title, "frame", "ms")
+        if ev is not None:
+            write_json(stage / "eval.json", ev)
+        write_json(stage / "stats.json", stats)
+    return result
