@@ -187,3 +187,23 @@ def align_sim3(rt: Runtime, kf_a, kf_b, init: Sim3, max_level: int = 4, min_leve
     if fix_scale:
         ev = FixedScale(ev)
     return Sim3Tracker(settings or sim3_settings(max_level, min_level)).track(ev, init)
+
+
+def sim3_aligner(rt: Runtime, references, pipeline: Sim3Pipeline | None = None,
+                 fix_scale: bool = False):
+    """The ``align`` callable of host/constraints.py over :func:`align_sim3`.
+
+    ``references`` maps keyframe ids to TrackingReference objects. The callable
+    ``align(ref_id, frame_id, init_frame_to_ref, (coarsest, finest))`` tracks keyframe
+    ``frame_id`` on ``ref_id``'s points (A = ref, B = frame here) from the inverse of the given
+    frame -> reference estimate and returns the 5-tuple (frame_to_ref Sim3, 7x7 information,
+    residual, usage, diverged).
+    """
+    def align(ref_id, frame_id, init_frame_to_ref: Sim3, levels: tuple[int, int]):
+        coarsest, finest = levels
+        out = align_sim3(rt, references[ref_id], references[frame_id],
+                         init_frame_to_ref.inverse(), max_level=coarsest, min_level=finest,
+                         pipeline=pipeline, fix_scale=fix_scale)
+        return (out.target_to_reference, out.information, out.residual, out.usage, out.diverged)
+
+    return align

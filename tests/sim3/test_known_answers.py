@@ -218,3 +218,18 @@ def test_fix_scale_holds_the_initial_scale_and_still_aligns(runtime, world, keyf
     assert not held.diverged and held.T.s == 1.0 and held.information[6, 6] > 0
     free = align_sim3(runtime, A, B, init)
     assert abs(free.T.s / 1.25 - 1) < MAX_SCALE_REL_ERR
+
+
+def test_constraint_search_aligner_returns_frame_to_reference(runtime, world, keyframe_a):
+    """host/constraints.py's contract: align(ref, frame, init frame->ref, levels) gives
+    S_frame->ref: here B's depths are 1.25 x A's, so B -> A has scale 1/1.25."""
+    from lsdflow.constraints import AlignResult
+    from lsdflow.sim3.align import sim3_aligner
+
+    _, _, _, depth = world
+    pyramid, A = keyframe_a
+    B = TrackingReference.from_depth(runtime, pyramid, depth * 1.25, 2, 16)
+    align = sim3_aligner(runtime, {"a": A, "b": B})
+    r = AlignResult.coerce(align("a", "b", Sim3(), (4, 3)))
+    assert not r.diverged and abs(r.frame_to_ref.s * 1.25 - 1) < MAX_SCALE_REL_ERR
+    assert r.information.shape == (7, 7) and r.information[6, 6] > 0
