@@ -11,10 +11,13 @@ saturation, invalid depth and a real camera's motion make other values and branc
   pass is replayed on the host: the reference chain (read .. residual) for every slot and the
   kernel's fixed-order float32 sums (tests/tracking/conftest.banked_sums) must give the device's
   flags and per-compute-unit sums bit for bit. Two design points (TRACK_POINTS).
-* Mapping: monocular SLAM (``--pose-source track``) on frames 0..2 with every update's inputs
-  captured (lsdflow.replay.UpdateCapture); the last update is replayed on two more design points
-  (MAP_POINTS: fused, other unrolls, MAP_CU and gather) and all three are compared with the reference update
-  (host/reference/mapping.update) byte for byte: records, tracking depth, statistics.
+* Mapping, as ``--depth-source dataset`` does it: keyframe 0's records from its depth image
+  (map_init_depth, compared with the reference too), then updates with frames 1, 2 at the poses
+  the tracker finds on that depth. The last update's inputs are captured (the records read back
+  from the device, the caches, the update record) and it runs on the default parameters and
+  two more design points (MAP_POINTS: fused, other unrolls, MAP_CU and gather); all are compared
+  with the reference update (host/reference/mapping.update) byte for byte: records, tracking
+  depth, statistics, heat map.
 """
 from __future__ import annotations
 
@@ -23,17 +26,17 @@ import pyopencl as cl
 import pytest
 
 from lsdflow.datasets import open_sequence
-from lsdflow.depthmap import DepthMap
 from lsdflow.lie import SE3
 from lsdflow.mapping.layout import sum_rows
+from lsdflow.mapping.lifecycle import MapLifecycle
 from lsdflow.mapping.pipeline import MappingPipeline
 from lsdflow.mapping.types import MAP_RECORD
+from lsdflow.mapping.update import make_update
 from lsdflow.opencl import Runtime
 from lsdflow.pyramid import FramePyramid, TrackingReference
 from lsdflow.reference import pyramid as ref_pyramid
 from lsdflow.reference.mapping import update as reference_update
-from lsdflow.replay import CapturedInputs, UpdateCapture
-from lsdflow.system import build_system
+from lsdflow.reference.mapping.lifecycle import map_init_depth
 from lsdflow.tracker import DeviceEvaluator, ReferenceEvaluator, SE3Tracker
 from lsdflow.tracking.pipeline import TrackingPipeline
 from lsdflow.tracking.types import NSUM
@@ -138,25 +141,72 @@ def test_one_real_frame_tracks_bit_for_bit(rt, seq, point):
 
 
 # ------------------------------------------------------------------------------- mapping ----
-@pytest.fixture(scope="module")
-def captured(rt, seq):
-    """(the system's mapping pipeline, the last captured update's inputs)."""
-    capture = UpdateCapture()
-    system = build_system(rt, seq.camera, "track", map_observer=capture)
-    for i in range(MAP_FRAMES):
-        system.process(seq[i])
-    assert len(capture) >= 2, f"{len(capture)} updates in {MAP_FRAMES} frames"
-    return system.depth.pipe, capture.updates[-1]
+def _buf(rt, a: np.ndarray) -> cl.Buffer:
+    return cl.Buffer(rt.context, cl.mem_flags.READ_WRITE | cl.mem_flags.COPY_HOST_PTR,
+                     hostbuf=np.ascontiguousarray(a))
 
 
-def _replay(rt, pipe: MappingPipeline, inputs) -> dict:
-    args = CapturedInputs(rt).args(tuple(inputs))
+def _update_args(rt, records: np.ndarray, inputs: dict) -> tuple:
+    """MappingPipeline.update arguments for host ``records`` and captured ``inputs``; the output
+    buffer starts as garbage."""
+    return (_buf(rt, records), _buf(rt, np.full(records.nbytes, 0xA5, np.uint8)),
+            _buf(rt, inputs["kf_image"]), _buf(rt, inputs["kf_cache"]),
+            _buf(rt, inputs["ref_cache"]), None, inputs["u"])
+
+
+def _run(rt, pipe: MappingPipeline, records: np.ndarray, inputs: dict) -> dict:
+    args = _update_args(rt, records, inputs)
     pipe.reset_heat()
     res = pipe.update(*args)
-    records = pipe.read_records(args[1])
     d, v = pipe.read_depth()
-    return {"records": records, "depth_idepth": d, "depth_var": v, "result": res,
-            "heat": pipe.read_heat()}
+    return {"records": pipe.read_records(args[1]), "depth_idepth": d, "depth_var": v,
+            "result": res, "heat": pipe.read_heat()}
+
+
+@pytest.fixture(scope="module")
+def captured(rt, seq):
+    """Metric mapping of keyframe 0 as ``--depth-source dataset`` starts it: records from its
+    depth image (map_init_depth), then updates with frames 1 .. MAP_FRAMES - 1 at the poses
+    the tracker finds on that depth. Returns the pipeline, the records before the last update
+    (read back from the device), that update's inputs (host arrays) and the records the depth
+    image gave."""
+    pipe = MappingPipeline(rt, seq.camera)
+    cam = seq.camera
+    kf = seq[KEYFRAME]
+    kf_pyr = FramePyramid(rt, cam).load(kf.image)
+    cache = (lambda p: p.host_fixed(0)) if pipe.fixed_point else (lambda p: p.host_image(0))
+    life = MapLifecycle(rt, pipe.params)
+    init = _buf(rt, np.zeros(cam.width * cam.height * MAP_RECORD.itemsize, np.uint8))
+    life.init_depth(_buf(rt, kf.depth), init, cam.width, cam.height)
+    records = pipe.read_records(init)
+    init_records = records.copy()
+    tracking = TrackingPipeline(rt)
+    tref = TrackingReference.from_depth(rt, kf_pyr, kf.depth, tracking.compute_units,
+                                        tracking.unroll)
+    T = SE3()
+    inputs = None
+    for k in range(1, MAP_FRAMES):
+        fr_pyr = FramePyramid(rt, cam).load(seq[k].image)
+        out = SE3Tracker().track(DeviceEvaluator(tracking, tref, fr_pyr), T)
+        assert not out.diverged and out.good, f"frame {k} tracks on the keyframe's depth"
+        T = out.T
+        u = make_update(cam, T, tracking_residual=out.last_residual, ref_id=float(k),
+                        frames_tracked=k, frames_mapped=k - 1)
+        inputs = {"kf_image": kf_pyr.host_image(0), "kf_cache": cache(kf_pyr),
+                  "ref_cache": cache(fr_pyr), "u": u}
+        if k < MAP_FRAMES - 1:
+            records = _run(rt, pipe, records, inputs)["records"]
+    return pipe, records, inputs, init_records
+
+
+def test_real_depth_image_initialises_the_records_like_the_reference(seq, captured):
+    _, _, _, init_records = captured
+    want = map_init_depth(seq[KEYFRAME].depth)
+    width = seq.camera.width
+    assert_bitexact(init_records.reshape(-1), want.reshape(-1), "init_depth on the real depth",
+                    where=lambda i: f"(y {i // width}, x {i % width})")
+    valid = want["valid"] != 0
+    assert 0.3 < valid.mean() < 1.0, "the Kinect depth has holes"
 
 
 def _assert_update(got: dict, want: dict, what: str, width: int) -> None:
@@ -178,9 +228,9 @@ def _assert_update(got: dict, want: dict, what: str, width: int) -> None:
 
 @pytest.fixture(scope="module")
 def captured_reference(captured):
-    pipe, inputs = captured
-    rec, kfi, kfc, refc, flags, u = inputs
-    return reference_update(rec, kfi, kfc, refc, flags, u, pipe.band)
+    pipe, records, inputs, _ = captured
+    return reference_update(records, inputs["kf_image"], inputs["kf_cache"], inputs["ref_cache"],
+                            None, inputs["u"], pipe.band)
 
 
 @pytest.mark.parametrize("point", ["captured"] + sorted(MAP_POINTS))
@@ -188,13 +238,12 @@ def test_one_real_update_is_bit_for_bit_the_reference(rt, seq, captured, capture
                                                       point):
     """MAP_CU changes only how the rows are split into bands; no output depends on it (tested in
     tests/mapping/test_pipeline.py), so one reference serves every design point."""
-    pipe, inputs = captured
+    pipe, records, inputs, _ = captured
     if point != "captured":
         params = dict(pipe.params)
         params.update(MAP_POINTS[point])
         pipe = MappingPipeline(rt, seq.camera, params)
-    want = captured_reference
-    got = _replay(rt, pipe, inputs)
-    _assert_update(got, want, f"real update, {point}", seq.camera.width)
+    got = _run(rt, pipe, records, inputs)
+    _assert_update(got, captured_reference, f"real update, {point}", seq.camera.width)
     s = got["result"].summary()
-    assert s["scanned"] > 5000 and s["filled"] > 0, s
+    assert s["scanned"] > 5000 and s["successes"] > 1000 and s["filled"] > 0, s
