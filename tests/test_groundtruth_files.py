@@ -180,6 +180,7 @@ def test_groundtruth_argument_for_tum_rgbd_in_kitti_form(tmp_path):
     pose_file.write_text("".join(kitti_line(T) + "\n" for T in poses[:3]))
     seq = open_sequence(root, groundtruth=pose_file)
     assert seq.has_groundtruth and len(seq) == 3 and seq[1].index == 1
+    assert seq.groundtruth_source == str(pose_file) and seq.camera == synth_frames()[2]
     got = seq.groundtruth_for(seq.timestamps)
     np.testing.assert_allclose(matrices(got), np.array(poses[:3]), atol=1e-11)
     assert not open_sequence(root).has_groundtruth

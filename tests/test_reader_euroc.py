@@ -23,7 +23,7 @@ def test_frames_timestamps_and_camera(tmp_path):
     assert isinstance(seq, EurocSequence) and len(seq) == N
     np.testing.assert_array_equal(seq.timestamps, [(EUROC_T0_NS + k * EUROC_DT_NS) / 10**9 for k in range(N)])  # one rounding
     np.testing.assert_array_equal(seq.T_BS, T_BS_EXAMPLE)
-    # no distortion: crop keeps the camera, the frames are the images
+    # no distortion: the frames are the images, through the same crop undistortion
     u = seq.undistorter
     assert u.model == "radtan" and u.input_camera == cam and u.distortion == (0.0,) * 5
     f = seq[2]
@@ -39,7 +39,7 @@ def test_radial_tangential_distortion_is_undone(tmp_path):
     images, _, cam = synth_frames()
     ref = Undistorter("radtan", cam, dist + (0.0,), "crop", (W, H))
     assert seq.undistorter.distortion == dist + (0.0,)
-    assert seq.camera == ref.camera and seq.camera.fx < cam.fx  # crop zooms in on valid pixels
+    assert seq.camera == ref.camera and seq.camera.fx < cam.fx  # barrel: the valid region is wider
     np.testing.assert_array_equal(seq[0].image, ref(np.array(images[0])).astype(np.float32))
 
 
@@ -144,3 +144,41 @@ def test_read_sensor_yaml_values(tmp_path):
     assert s.size == (W, H) and s.intrinsics == (cam.fx, cam.fy, cam.cx, cam.cy)
     assert s.distortion == (0.1, 0.2, 0.3, 0.4, 0.0)
     assert s.undistorter("x").input_camera == Camera(W, H, cam.fx, cam.fy, cam.cx, cam.cy)
+
+
+#: cam0/sensor.yaml of EuRoC V1_01_easy as the dataset ships it.
+EUROC_V101_CAM0 = """%YAML:1.0
+---
+# General sensor definitions.
+sensor_type: camera
+comment: VI-Sensor cam0 (MT9M034)
+
+# Sensor extrinsics wrt. the body-frame.
+T_BS:
+  cols: 4
+  rows: 4
+  data: [0.0148655429818, -0.999880929698, 0.00414029679422, -0.0216401454975,
+         0.999557249008, 0.0149672133247, 0.025715529948, -0.064676986768,
+        -0.0257744366974, 0.00375618835797, 0.999660727178, 0.00981073058949,
+         0.0, 0.0, 0.0, 1.0]
+
+# Camera specific definitions.
+rate_hz: 20
+resolution: [752, 480]
+camera_model: pinhole
+intrinsics: [458.654, 457.296, 367.215, 248.375] #fu, fv, cu, cv
+distortion_model: radial-tangential
+distortion_coefficients: [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05]
+"""
+
+
+def test_the_real_euroc_sensor_yaml(tmp_path):
+    p = tmp_path / "sensor.yaml"
+    p.write_text(EUROC_V101_CAM0)
+    s = read_sensor_yaml(p)
+    assert s.size == (752, 480) and s.intrinsics == (458.654, 457.296, 367.215, 248.375)
+    assert s.distortion == (-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05, 0.0)
+    assert s.T_BS[0].tolist() == [0.0148655429818, -0.999880929698, 0.00414029679422, -0.0216401454975]
+    assert s.T_BS[2, 0] == -0.0257744366974 and s.T_BS[3].tolist() == [0.0, 0.0, 0.0, 1.0]
+    u = s.undistorter(str(p))
+    assert u.camera.size == (752, 480) and u.camera.fx < 458.654  # barrel: the valid region is wider

@@ -16,6 +16,7 @@ form, :mod:`lsdflow.datasets.groundtruth_files`) gives any layout its ground tru
 """
 from __future__ import annotations
 
+import inspect
 import os
 from pathlib import Path
 from typing import Callable, Protocol
@@ -70,9 +71,11 @@ _LAYOUTS: list[tuple[str, Callable[[Path], bool], Callable[..., SequenceReader]]
     ("TUM RGB-D (rgb.txt with 'timestamp filename' lines)", _is_tum_rgbd, TumRgbdSequence),
     ("EuRoC MAV (mav0/cam0/data.csv, sensor.yaml)", is_euroc, EurocSequence),
     ("KITTI odometry (image_0/ or image_2/, times.txt, calib.txt)", is_kitti, KittiSequence),
-    ("TUM monoVO / LSD-SLAM (images/ or images.zip, times.txt, camera.txt)", is_tum_mono, TumMonoSequence),
+    ("TUM monoVO / LSD-SLAM (images/ or images.zip, times.txt, camera.txt)", is_tum_mono,
+     TumMonoSequence),
     (f"a video file ({' '.join(VIDEO_SUFFIXES)})", is_video, VideoSequence),
-    ("a plain image folder (images, camera.txt, times.txt or fps)", is_image_folder, ImageFolderSequence),
+    ("a plain image folder (images, camera.txt, times.txt or fps)", is_image_folder,
+     ImageFolderSequence),
 ]
 
 
@@ -104,12 +107,11 @@ def open_sequence(
     raise InputError(f"{folder}: {what}; understood layouts: {known}")
 
 
-def _construct(reader, desc: str, folder: Path, groundtruth, fps, photometric, **kwargs) -> SequenceReader:
+def _construct(reader, desc: str, folder: Path, groundtruth, fps, photometric,
+               **kwargs) -> SequenceReader:
     """Call ``reader`` with the options it takes; a ground-truth file for a reader without the
     argument wraps it (:class:`~lsdflow.datasets.groundtruth_files.WithGroundTruth`), and a frame
     rate it cannot use is an error (its layout has timestamps of its own)."""
-    import inspect
-
     accepted = inspect.signature(reader).parameters
     if fps is not None:
         if "fps" not in accepted:

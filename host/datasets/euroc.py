@@ -74,7 +74,8 @@ def _unquote(s: str) -> str:
 
 
 def parse_yaml(path: Path) -> dict[str, YamlItem]:
-    """The subset of YAML that EuRoC's ``sensor.yaml`` uses; InputError naming the line otherwise."""
+    """The subset of YAML that EuRoC's ``sensor.yaml`` uses; CalibrationError naming the line
+    otherwise."""
     try:
         lines = path.read_text().splitlines()
     except (OSError, UnicodeDecodeError) as e:
@@ -91,9 +92,13 @@ def parse_yaml(path: Path) -> dict[str, YamlItem]:
             continue
         indent = len(raw) - len(raw.lstrip(" "))
         if raw[:indent + 1].lstrip(" ").startswith("\t"):
-            raise CalibrationError(f"{path} line {number}: tabs are not allowed for indentation in YAML")
+            raise CalibrationError(
+                f"{path} line {number}: tabs are not allowed for indentation in YAML"
+            )
         if content.startswith("- "):
-            raise CalibrationError(f"{path} line {number}: block lists ('- item') are not supported; use [a, b, ...]")
+            raise CalibrationError(
+                f"{path} line {number}: block lists ('- item') are not supported; use [a, b, ...]"
+            )
         key, sep, value = content.partition(":")
         if not sep or not key.strip():
             raise CalibrationError(f"{path} line {number}: expected 'key: value', got {content!r}")
@@ -107,7 +112,9 @@ def parse_yaml(path: Path) -> dict[str, YamlItem]:
                 value += " " + _strip_comment(lines[i]).strip()
                 i += 1
             if not value.endswith("]"):
-                raise CalibrationError(f"{path} line {number}: the list of {key!r} is not closed with ']'")
+                raise CalibrationError(
+                    f"{path} line {number}: the list of {key!r} is not closed with ']'"
+                )
             inner = value[1:-1].strip()
             item = YamlItem([_unquote(x) for x in inner.split(",")] if inner else [], number)
         elif value:
@@ -118,7 +125,9 @@ def parse_yaml(path: Path) -> dict[str, YamlItem]:
             stack.pop()
         parent = stack[-1][1]
         if key in parent:
-            raise CalibrationError(f"{path} line {number}: {key!r} is given twice (first on line {parent[key].line})")
+            raise CalibrationError(
+                f"{path} line {number}: {key!r} is given twice (first on line {parent[key].line})"
+            )
         parent[key] = item
         if isinstance(item.value, dict):
             stack.append((indent, item.value))
@@ -134,18 +143,26 @@ def _field(path: Path, d: dict[str, YamlItem], key: str, parent: str | None = No
 
 def _numbers(path: Path, item: YamlItem, key: str, count: tuple[int, ...]) -> list[float]:
     if not isinstance(item.value, list):
-        raise CalibrationError(f"{path} line {item.line}: field {key!r} must be a list [...], got {item.value!r}")
+        raise CalibrationError(
+            f"{path} line {item.line}: field {key!r} must be a list [...], got {item.value!r}"
+        )
     if len(item.value) not in count:
         want = " or ".join(str(c) for c in count)
-        raise CalibrationError(f"{path} line {item.line}: field {key!r} needs {want} numbers, got {len(item.value)}")
+        raise CalibrationError(
+            f"{path} line {item.line}: field {key!r} needs {want} numbers, got {len(item.value)}"
+        )
     out = []
     for k, tok in enumerate(item.value):
         try:
             v = float(tok)
         except ValueError:
-            raise CalibrationError(f"{path} line {item.line}: field {key!r} value {k} is not a number: {tok!r}") from None
+            raise CalibrationError(
+                f"{path} line {item.line}: field {key!r} value {k} is not a number: {tok!r}"
+            ) from None
         if not math.isfinite(v):
-            raise CalibrationError(f"{path} line {item.line}: field {key!r} value {k} is not finite: {tok!r}")
+            raise CalibrationError(
+                f"{path} line {item.line}: field {key!r} value {k} is not finite: {tok!r}"
+            )
         out.append(v)
     return out
 
@@ -171,36 +188,57 @@ def read_sensor_yaml(path: Path) -> EurocCamera:
     y = parse_yaml(path)
     tbs = _field(path, y, "T_BS")
     if not isinstance(tbs.value, dict):
-        raise CalibrationError(f"{path} line {tbs.line}: T_BS must be a mapping with rows, cols and data")
+        raise CalibrationError(
+            f"{path} line {tbs.line}: T_BS must be a mapping with rows, cols and data"
+        )
     for key in ("rows", "cols"):
         item = _field(path, tbs.value, key, "T_BS")
         if item.value != "4":
-            raise CalibrationError(f"{path} line {item.line}: T_BS {key} must be 4, got {item.value!r}")
-    T = np.array(_numbers(path, _field(path, tbs.value, "data", "T_BS"), "T_BS data", (16,))).reshape(4, 4)
+            raise CalibrationError(
+                f"{path} line {item.line}: T_BS {key} must be 4, got {item.value!r}"
+            )
+    data = _field(path, tbs.value, "data", "T_BS")
+    T = np.array(_numbers(path, data, "T_BS data", (16,))).reshape(4, 4)
     data_line = tbs.value["data"].line
     R = T[:3, :3]
     if not np.array_equal(T[3], [0.0, 0.0, 0.0, 1.0]):
-        raise CalibrationError(f"{path} line {data_line}: the last row of T_BS must be 0 0 0 1, got {T[3].tolist()}")
+        raise CalibrationError(
+            f"{path} line {data_line}: the last row of T_BS must be 0 0 0 1, got {T[3].tolist()}"
+        )
     err = float(np.abs(R.T @ R - np.eye(3)).max())
     if err > T_BS_TOL or np.linalg.det(R) <= 0:
-        raise CalibrationError(f"{path} line {data_line}: the rotation block of T_BS is not a rotation (|R^T R - I| = {err:.3g})")
+        raise CalibrationError(
+            f"{path} line {data_line}: the rotation block of T_BS is not a rotation (|R^T R - I| "
+            f"= {err:.3g})"
+        )
 
     model = _field(path, y, "camera_model")
     if str(model.value).lower() != "pinhole":
-        raise CalibrationError(f"{path} line {model.line}: camera_model {model.value!r} is not supported (pinhole is)")
+        raise CalibrationError(
+            f"{path} line {model.line}: camera_model {model.value!r} is not supported (pinhole is)"
+        )
     res = _numbers(path, _field(path, y, "resolution"), "resolution", (2,))
     if any(v != int(v) or v <= 0 for v in res):
-        raise CalibrationError(f"{path} line {y['resolution'].line}: resolution must be two positive integers, got {res}")
+        raise CalibrationError(
+            f"{path} line {y['resolution'].line}: resolution must be two positive integers, got "
+            f"{res}"
+        )
     intr = _numbers(path, _field(path, y, "intrinsics"), "intrinsics", (4,))
     if not (intr[0] > 0 and intr[1] > 0):
-        raise CalibrationError(f"{path} line {y['intrinsics'].line}: the focal lengths fu, fv must be positive, got {intr[:2]}")
+        raise CalibrationError(
+            f"{path} line {y['intrinsics'].line}: the focal lengths fu, fv must be positive, got "
+            f"{intr[:2]}"
+        )
     dmodel = _field(path, y, "distortion_model")
     if str(dmodel.value).lower() not in ("radial-tangential", "radtan"):
         raise CalibrationError(
-            f"{path} line {dmodel.line}: distortion_model {dmodel.value!r} is not supported (radial-tangential is)"
+            f"{path} line {dmodel.line}: distortion_model {dmodel.value!r} is not supported "
+            "(radial-tangential is)"
         )
-    dist = _numbers(path, _field(path, y, "distortion_coefficients"), "distortion_coefficients", (4, 5))
-    return EurocCamera(T, (int(res[0]), int(res[1])), tuple(intr), tuple(dist) + (0.0,) * (5 - len(dist)))
+    key = "distortion_coefficients"
+    dist = _numbers(path, _field(path, y, key), key, (4, 5))
+    k3 = (0.0,) * (5 - len(dist))
+    return EurocCamera(T, (int(res[0]), int(res[1])), tuple(intr), tuple(dist) + k3)
 
 
 # --------------------------------------------------------------------------------------------
@@ -227,7 +265,9 @@ def read_image_list(path: Path) -> tuple[np.ndarray, list[str], list[int]]:
             continue
         toks = [t.strip() for t in line.split(",")]
         if len(toks) != 2 or not toks[1]:
-            raise InputError(f"{path} line {number}: expected 'timestamp_ns,filename', got {line!r}")
+            raise InputError(
+                f"{path} line {number}: expected 'timestamp_ns,filename', got {line!r}"
+            )
         stamps.append(_nanoseconds(path, number, toks[0]))
         names.append(toks[1])
         numbers.append(number)

@@ -50,7 +50,8 @@ def natural_key(name: str) -> list:
 def list_images(folder: Path) -> list[Path]:
     """The image files directly in ``folder``, in natural name order."""
     try:
-        entries = [p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()]
+        entries = [p for p in folder.iterdir()
+                   if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()]
     except OSError as e:
         raise InputError(f"{folder} cannot be listed: {e}") from None
     return sorted(entries, key=lambda p: natural_key(p.name))
@@ -80,7 +81,8 @@ def check_increasing(stamps: np.ndarray, where: Callable[[int], str]) -> None:
     if bad.size:
         k = int(bad[0]) + 1
         raise InputError(
-            f"{where(k)}: timestamps must increase, but {float(stamps[k])!r} follows {float(stamps[k - 1])!r}"
+            f"{where(k)}: timestamps must increase, but {float(stamps[k])!r} follows "
+            f"{float(stamps[k - 1])!r}"
         )
 
 
@@ -100,11 +102,15 @@ def read_times(path: Path, count: int | None = None) -> np.ndarray:
             continue
         toks = line.split()
         if len(toks) != 1:
-            raise InputError(f"{path} line {number}: expected one timestamp in seconds, got {line!r}")
+            raise InputError(
+                f"{path} line {number}: expected one timestamp in seconds, got {line!r}"
+            )
         try:
             t = float(toks[0])
         except ValueError:
-            raise InputError(f"{path} line {number}: timestamp {toks[0]!r} is not a number") from None
+            raise InputError(
+                f"{path} line {number}: timestamp {toks[0]!r} is not a number"
+            ) from None
         if not math.isfinite(t):
             raise InputError(f"{path} line {number}: timestamp {toks[0]!r} is not finite")
         stamps.append(t)
@@ -115,7 +121,8 @@ def read_times(path: Path, count: int | None = None) -> np.ndarray:
     check_increasing(out, lambda k: f"{path} line {numbers[k]}")
     if count is not None and out.size != count:
         raise InputError(
-            f"{path}: lists {out.size} timestamps, but there are {count} images (one line per image)"
+            f"{path}: lists {out.size} timestamps, but there are {count} images "
+            "(one line per image)"
         )
     return out
 
@@ -167,7 +174,8 @@ class ImageSequence:
             )
         check_pyramid_size(undistorter.camera, source=undistorter.source)
         if groundtruth is not None:
-            self._gt = GroundTruth.from_file(groundtruth, image_stamps=self._all_stamps, T_BS=self.T_BS)
+            self._gt = GroundTruth.from_file(groundtruth, image_stamps=self._all_stamps,
+                                             T_BS=self.T_BS)
         else:
             self._gt = own_groundtruth() if own_groundtruth is not None else None
 
@@ -224,7 +232,9 @@ class ImageSequence:
         """``(stamps (N,), poses (N, 7))``, poses ``tx ty tz qx qy qz qw`` of the camera,
         camera-to-world, sorted by time."""
         if self._gt is None:
-            raise InputError(f"{self.path} ({self.layout}) has no ground truth; give one with groundtruth=FILE")
+            raise InputError(
+                f"{self.path} ({self.layout}) has no ground truth; give one with groundtruth=FILE"
+            )
         return self._gt.stamps.copy(), self._gt.poses.copy()
 
     def groundtruth_for(self, stamps: np.ndarray, max_dt: float = MAX_DT) -> np.ndarray:
@@ -270,7 +280,8 @@ class ImageFolderSequence(ImageSequence):
         images_dir = image_folder_of(self.path)
         if images_dir is None:
             raise InputError(
-                f"{self.path} holds no images ({', '.join(IMAGE_SUFFIXES)}), neither directly nor in images/"
+                f"{self.path} holds no images ({', '.join(IMAGE_SUFFIXES)}), neither directly "
+                "nor in images/"
             )
         self._images = list_images(images_dir)
         fps = check_fps(fps)

@@ -44,7 +44,8 @@ _TUM_WHAT = "timestamp tx ty tz qx qy qz qw"
 _EUROC_WHAT = "timestamp_ns,p_x,p_y,p_z,q_w,q_x,q_y,q_z[,...]"
 _KITTI_WHAT = "r11 r12 r13 tx r21 r22 r23 ty r31 r32 r33 tz"
 _KITTI_FIELDS = tuple(_KITTI_WHAT.split())
-_EUROC_FIELDS = ("timestamp", "p_RS_R_x", "p_RS_R_y", "p_RS_R_z", "q_RS_w", "q_RS_x", "q_RS_y", "q_RS_z")
+_EUROC_FIELDS = ("timestamp", "p_RS_R_x", "p_RS_R_y", "p_RS_R_z",
+                 "q_RS_w", "q_RS_x", "q_RS_y", "q_RS_z")
 _TUM_FIELDS = ("timestamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
 #: A KITTI rotation may differ from an orthonormal matrix by this much (the files print 6-9 digits).
 ROTATION_TOL = 1e-3
@@ -74,7 +75,9 @@ def _number(path: Path, number: int, token: str, field: str) -> float:
     try:
         v = float(token)
     except ValueError:
-        raise InputError(f"{path} line {number}: field {field} is not a number: {token!r}") from None
+        raise InputError(
+            f"{path} line {number}: field {field} is not a number: {token!r}"
+        ) from None
     if not math.isfinite(v):
         raise InputError(f"{path} line {number}: field {field} is not finite: {token!r}")
     return v
@@ -117,7 +120,9 @@ def read_tum(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     for number, line in _data_lines(path):
         toks = line.split()
         if len(toks) != 8:
-            raise InputError(f"{path} line {number}: expected '{_TUM_WHAT}' (TUM), got {len(toks)} fields")
+            raise InputError(
+                f"{path} line {number}: expected '{_TUM_WHAT}' (TUM), got {len(toks)} fields"
+            )
         if all(t.lower() == "nan" for t in toks[1:]):
             continue  # "no pose at this time" (e.g. TUM monoVO's groundtruthSync.txt)
         v = [_number(path, number, t, f) for t, f in zip(toks, _TUM_FIELDS)]
@@ -150,7 +155,8 @@ def body_to_camera(poses: np.ndarray, T_BS: np.ndarray) -> np.ndarray:
     return np.concatenate([t_wc, rot_to_quat(R_wc)], axis=1)
 
 
-def read_euroc(path: str | os.PathLike, T_BS: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def read_euroc(path: str | os.PathLike,
+               T_BS: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """A EuRoC ground-truth CSV as **camera** poses: ``(stamps in s, poses (N, 7))`` sorted.
 
     The CSV holds body poses (position, then the quaternion w, x, y, z); each is moved to the
@@ -163,7 +169,8 @@ def read_euroc(path: str | os.PathLike, T_BS: np.ndarray | None = None) -> tuple
         toks = [t.strip() for t in line.split(",")]
         if len(toks) < 8:
             raise InputError(
-                f"{path} line {number}: expected '{_EUROC_WHAT}' (EuRoC CSV), got {len(toks)} fields"
+                f"{path} line {number}: expected '{_EUROC_WHAT}' (EuRoC CSV), "
+                f"got {len(toks)} fields"
             )
         stamps.append(_nanoseconds(path, number, toks[0]))
         v = [_number(path, number, t, f) for t, f in zip(toks[1:8], _EUROC_FIELDS[1:])]
@@ -180,7 +187,8 @@ def _nanoseconds(path: Path, number: int, token: str, field: str = "timestamp") 
         ns = int(token)
     except ValueError:
         raise InputError(
-            f"{path} line {number}: field {field} is not an integer number of nanoseconds: {token!r}"
+            f"{path} line {number}: field {field} is not an integer number of nanoseconds: "
+            f"{token!r}"
         ) from None
     return ns / 1_000_000_000
 
@@ -201,9 +209,11 @@ def read_kitti(path: str | os.PathLike, image_stamps: np.ndarray) -> tuple[np.nd
         toks = line.split()
         if len(toks) != 12:
             raise InputError(
-                f"{path} line {number}: expected 12 numbers '{_KITTI_WHAT}' (KITTI), got {len(toks)} fields"
+                f"{path} line {number}: expected 12 numbers '{_KITTI_WHAT}' (KITTI), "
+                f"got {len(toks)} fields"
             )
-        m = np.array([_number(path, number, t, f) for t, f in zip(toks, _KITTI_FIELDS)]).reshape(3, 4)
+        m = np.array([_number(path, number, t, f)
+                      for t, f in zip(toks, _KITTI_FIELDS)]).reshape(3, 4)
         R = m[:, :3]
         err = float(np.abs(R.T @ R - np.eye(3)).max())
         if err > ROTATION_TOL or np.linalg.det(R) <= 0:
@@ -251,7 +261,8 @@ class GroundTruth:
         return cls(stamps, poses, str(path), form)
 
     def lookup(self, stamps: np.ndarray, max_dt: float = MAX_DT) -> np.ndarray:
-        """The pose associated with each stamp ``(N, 7)``; NaN rows where none is within ``max_dt``."""
+        """The pose associated with each stamp ``(N, 7)``; NaN rows where none is within
+        ``max_dt``."""
         q = np.asarray(stamps, dtype=np.float64).reshape(-1)
         out = np.full((q.size, 7), np.nan)
         match = partners(q, self.stamps, max_dt)
@@ -284,6 +295,11 @@ class WithGroundTruth:
     @property
     def has_groundtruth(self) -> bool:
         return True
+
+    @property
+    def groundtruth_source(self) -> str:
+        """The file the ground truth comes from."""
+        return self._gt.source
 
     def groundtruth(self) -> tuple[np.ndarray, np.ndarray]:
         return self._gt.stamps.copy(), self._gt.poses.copy()

@@ -54,22 +54,31 @@ def read_projection(path: Path, key: str) -> np.ndarray:
             continue
         toks = rest.split()
         if len(toks) != 12:
-            raise CalibrationError(f"{path} line {number}: {key} needs 12 numbers (a 3x4 matrix), got {len(toks)}")
+            raise CalibrationError(
+                f"{path} line {number}: {key} needs 12 numbers (a 3x4 matrix), got {len(toks)}"
+            )
         vals = []
         for k, tok in enumerate(toks):
             try:
                 v = float(tok)
             except ValueError:
-                raise CalibrationError(f"{path} line {number}: {key} value {k} is not a number: {tok!r}") from None
+                raise CalibrationError(
+                    f"{path} line {number}: {key} value {k} is not a number: {tok!r}"
+                ) from None
             if not math.isfinite(v):
-                raise CalibrationError(f"{path} line {number}: {key} value {k} is not finite: {tok!r}")
+                raise CalibrationError(
+                    f"{path} line {number}: {key} value {k} is not finite: {tok!r}"
+                )
             vals.append(v)
         P = np.array(vals).reshape(3, 4)
         if not (P[0, 0] > 0 and P[1, 1] > 0):
-            raise CalibrationError(f"{path} line {number}: {key} focal lengths P[0,0], P[1,1] must be positive")
+            raise CalibrationError(
+                f"{path} line {number}: {key} focal lengths P[0,0], P[1,1] must be positive"
+            )
         if P[0, 1] != 0 or P[1, 0] != 0 or tuple(P[2, :3]) != (0.0, 0.0, 1.0):
             raise CalibrationError(
-                f"{path} line {number}: {key} is not a rectified projection [fx 0 cx tx; 0 fy cy ty; 0 0 1 tz]"
+                f"{path} line {number}: {key} is not a rectified projection "
+                "[fx 0 cx tx; 0 fy cy ty; 0 0 1 tz]"
             )
         return P
     raise CalibrationError(f"{path}: no line '{key}: ...' (the projection matrix of the camera)")
@@ -95,9 +104,13 @@ class KittiSequence(ImageSequence):
         if image is None:
             image = next((n for n in IMAGE_FOLDERS if (self.path / n).is_dir()), None)
             if image is None:
-                raise InputError(f"{self.path} has no {' or '.join(f'{n}/' for n in IMAGE_FOLDERS)}")
+                raise InputError(
+                    f"{self.path} has no {' or '.join(f'{n}/' for n in IMAGE_FOLDERS)}"
+                )
         elif image not in IMAGE_FOLDERS:
-            raise InputError(f"KITTI image folder must be one of {', '.join(IMAGE_FOLDERS)}, got {image!r}")
+            raise InputError(
+                f"KITTI image folder must be one of {', '.join(IMAGE_FOLDERS)}, got {image!r}"
+            )
         self.image_folder = self.path / image
         if not self.image_folder.is_dir():
             raise InputError(f"{self.image_folder} does not exist")
@@ -122,7 +135,8 @@ class KittiSequence(ImageSequence):
             raise CalibrationError(f"{self.path} has no calib.txt; give a calibration file (calib)")
         P = read_projection(self._calib_file, self._key)
         cam = Camera(w, h, float(P[0, 0]), float(P[1, 1]), float(P[0, 2]), float(P[1, 2]))
-        return Undistorter("pinhole", cam, (0.0,), "none", (w, h), source=f"{self._calib_file} {self._key}")
+        source = f"{self._calib_file} {self._key}"
+        return Undistorter("pinhole", cam, (0.0,), "none", (w, h), source=source)
 
     def _frame_name(self, i: int) -> str:
         return str(self._images[i])

@@ -56,7 +56,10 @@ def read_response(path: str | os.PathLike) -> np.ndarray:
                     f"number: {tok!r}"
                 ) from None
             if not math.isfinite(v):
-                raise InputError(f"{path} line {number}: value {len(values)} of the inverse response is not finite: {tok!r}")
+                raise InputError(
+                    f"{path} line {number}: value {len(values)} of the inverse response is not "
+                    f"finite: {tok!r}"
+                )
             values.append(v)
     if len(values) != RESPONSE_SIZE:
         raise InputError(
@@ -100,7 +103,8 @@ class PhotometricCalibration:
     """``I = G^-1(raw) / V`` clipped to 0..255 (see the module docstring); call it on a raw uint8
     grey image of the calibration's size."""
 
-    def __init__(self, response: np.ndarray | None, vignette: np.ndarray | None, source: str) -> None:
+    def __init__(self, response: np.ndarray | None, vignette: np.ndarray | None,
+                 source: str) -> None:
         if response is None and vignette is None:
             raise ValueError("a photometric calibration needs a response, a vignette or both")
         self.response = None if response is None else np.asarray(response, np.float64)

@@ -58,16 +58,22 @@ def read_mono_times(path: Path) -> tuple[list[str], np.ndarray, np.ndarray | Non
                 f"{path} line {number}: expected 'id timestamp [exposure_ms]', got {line!r}"
             )
         if exposures and len(toks) != 3 or not exposures and ids and len(toks) == 3:
-            raise InputError(f"{path} line {number}: some lines give an exposure time and some do not")
+            raise InputError(
+                f"{path} line {number}: some lines give an exposure time and some do not"
+            )
         for k, field in ((1, "timestamp"), (2, "exposure_ms"))[: len(toks) - 1]:
             try:
                 v = float(toks[k])
             except ValueError:
-                raise InputError(f"{path} line {number}: {field} {toks[k]!r} is not a number") from None
+                raise InputError(
+                    f"{path} line {number}: {field} {toks[k]!r} is not a number"
+                ) from None
             if not math.isfinite(v):
                 raise InputError(f"{path} line {number}: {field} {toks[k]!r} is not finite")
             if field == "exposure_ms" and v <= 0:
-                raise InputError(f"{path} line {number}: exposure_ms must be positive, got {toks[k]!r}")
+                raise InputError(
+                    f"{path} line {number}: exposure_ms must be positive, got {toks[k]!r}"
+                )
             (stamps if k == 1 else exposures).append(v)
         ids.append(toks[0])
         numbers.append(number)
@@ -122,8 +128,8 @@ class TumMonoSequence(ImageSequence):
                 raise InputError(f"{self.path} has neither images/ nor images.zip")
             try:
                 self._zip = zipfile.ZipFile(zpath)
-                names = [n for n in self._zip.namelist()
-                         if not n.endswith("/") and os.path.splitext(n)[1].lower() in IMAGE_SUFFIXES]
+                names = [n for n in self._zip.namelist() if not n.endswith("/")
+                         and os.path.splitext(n)[1].lower() in IMAGE_SUFFIXES]
             except (OSError, zipfile.BadZipFile) as e:
                 raise InputError(f"{zpath} is not a readable zip file: {e}") from None
             where = f"{zpath}"
