@@ -281,6 +281,8 @@ class WithGroundTruth:
                                          T_BS=getattr(reader, "T_BS", None))
 
     def __getattr__(self, name):
+        if name.startswith("__") or name == "_reader":  # copy/pickle probe before __init__
+            raise AttributeError(name)
         return getattr(self._reader, name)
 
     def __len__(self) -> int:
