@@ -157,12 +157,12 @@ def write_folder(root: Path, times: bool = False, n: int = N, names: list[str] |
     return root
 
 
-def write_video(path: Path, fps: float = 10.0, n: int = N) -> Path:
-    """An MJPG .avi of the frames (grey), camera.txt beside it."""
+def write_video(path: Path, fps: float = 10.0, n: int = N, fourcc: str = "MJPG") -> Path:
+    """A video of the frames (grey; MJPG .avi by default), camera.txt beside it."""
     images, _, cam = synth_frames(n)
     path.parent.mkdir(parents=True, exist_ok=True)
-    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (W, H), isColor=False)
-    assert w.isOpened(), "OpenCV cannot write MJPG .avi here"
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), fps, (W, H), isColor=False)
+    assert w.isOpened(), f"OpenCV cannot write {fourcc} {path.suffix} here"
     for img in images:
         w.write(img)
     w.release()

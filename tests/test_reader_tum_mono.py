@@ -8,6 +8,7 @@ import pytest
 
 from reader_data import H, N, W, synth_frames, write_tum_mono
 from lsdflow import synth
+from lsdflow.camera import load_calibration
 from lsdflow.datasets import TumMonoSequence, open_sequence
 from lsdflow.errors import InputError
 
@@ -104,6 +105,24 @@ def test_8_bit_vignette_alone_and_response_alone(tmp_path):
     write_pcalib(root)
     g = 255.0 * (G_INV - G_INV[0]) / (G_INV[-1] - G_INV[0])
     np.testing.assert_allclose(TumMonoSequence(root)[0].image, g[raw.astype(int)], rtol=1e-6)
+
+
+def test_photometric_correction_comes_before_the_undistortion(tmp_path):
+    # the vignette lives in the raw (distorted) image, so it is undone there, then the FOV
+    # undistortion resamples; the other order would give a different picture
+    root = write_tum_mono(tmp_path / "s")
+    (root / "camera.txt").write_text("0.8 1.07 0.5 0.5 0.9\n64 48\ncrop\n64 48\n")
+    v8 = np.full((H, W), 250, np.uint8)
+    v8[:, (np.arange(W) // 3) % 2 == 0] = 200  # stripes: a resampled stripe lands elsewhere
+    cv2.imwrite(str(root / "vignette.png"), v8)
+    seq = TumMonoSequence(root)
+    und = load_calibration(root / "camera.txt")
+    assert not und.is_identity and seq.camera == und.camera
+    raw = synth_frames()[0][1]
+    corrected = np.minimum(raw.astype(np.float64) / (v8 / 250.0), 255.0).astype(np.float32)
+    np.testing.assert_array_equal(seq[1].image, und(corrected))
+    wrong = np.minimum(und(raw).astype(np.float64) / (v8 / 250.0), 255.0)
+    assert np.abs(seq[1].image - wrong).mean() > 4.0  # 6.9 measured
 
 
 @pytest.mark.parametrize("text, message", [

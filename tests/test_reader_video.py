@@ -22,18 +22,19 @@ def decode_all(path):
     return out
 
 
-def test_frames_in_order_with_container_timestamps(tmp_path):
-    path = write_video(tmp_path / "v" / "clip.avi", fps=10.0)
+@pytest.mark.parametrize("name, fourcc", [("clip.avi", "MJPG"), ("clip.mp4", "mp4v")])
+def test_frames_in_order_with_container_timestamps(tmp_path, name, fourcc):
+    path = write_video(tmp_path / "v" / name, fps=10.0, fourcc=fourcc)
     seq = open_sequence(path)
     images, _, cam = synth_frames()
     assert isinstance(seq, VideoSequence) and len(seq) == N and seq.camera == cam
     np.testing.assert_allclose(seq.timestamps, np.arange(N) / 10.0, atol=1e-9)
     decoded = decode_all(path)
     frames = list(seq)
-    assert [f.index for f in frames] == list(range(N)) and frames[2].path.endswith("clip.avi frame 2")
+    assert [f.index for f in frames] == list(range(N)) and frames[2].path.endswith(f"{name} frame 2")
     for k, (f, d) in enumerate(zip(frames, decoded)):
         np.testing.assert_array_equal(f.image, d.astype(np.float32))
-        # MJPG is lossy, but each frame is closest to the picture written at its place
+        # the codecs are lossy, but each frame is closest to the picture written at its place
         err = [np.abs(f.image - img).mean() for img in images]
         assert int(np.argmin(err)) == k and err[k] < 5.0
 
