@@ -51,6 +51,8 @@ def test_images_from_a_zip_and_without_exposures(tmp_path):
     images, _, _ = synth_frames()
     assert len(seq) == 2 and seq.exposure_ms is None
     assert seq[1].path.endswith("images.zip:00001.png")
+    (seq.path / "images").mkdir()  # an empty images/ beside the zip does not hide it
+    assert len(TumMonoSequence(seq.path)) == N
     np.testing.assert_array_equal(seq[1].image, images[1].astype(np.float32))
 
 

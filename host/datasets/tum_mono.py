@@ -2,7 +2,8 @@
 
 A sequence folder holds::
 
-    images/ or images.zip   the frames, named by their id (00000.jpg or .png ...)
+    images/ or images.zip   the frames, named by their id (00000.jpg or .png ...); images/
+                            is used when both are there (and it holds images)
     times.txt               'id timestamp [exposure_ms]' per line (seconds; exposure optional)
     camera.txt              the calibration (FOV / ATAN for TUM monoVO; any format of
                             lsdflow.camera), or the ``calib`` / ``camera`` arguments
@@ -118,7 +119,8 @@ class TumMonoSequence(ImageSequence):
         ids, stamps, self.exposure_ms, numbers = read_mono_times(times)
         self._zip: zipfile.ZipFile | None = None
         folder = self.path / "images"
-        if folder.is_dir():
+        # images/ wins, unless it is empty and images.zip is there (an unpacking that failed)
+        if folder.is_dir() and (list_images(folder) or not (self.path / "images.zip").is_file()):
             where = f"{folder}"
             available = _stems([p.name for p in list_images(folder)], where)
             self._source = folder
