@@ -23,57 +23,39 @@
  *   __local map_fill_state st;                     one per compute unit (kernel scope)
  *   map_fill_init(&st, u)                          once, before the first push
  *   map_fill_push(&st, row, bx, px)                every input block, in stream order
- *   map_window_due(r, r1, height, e0, e1, &f, &l)    after input row r is complete: emit rows f..l
+ *   MAP_WINDOW_DUE_ROWS(e, r, r1, height, e0, e1)  after input row r is complete: the rows due
  *   map_fill_emit(&st, row, bx, u, &out)           every block of each row due, bx in order
- * Row buffers: the window fields (valid, validity, idepth, var) in a ring of 5 rows (slot
- * row % 5) with 2 padding cells each side, the other fields in a ring of 3 rows (row % 3): at most
- * rows r - 2 .. r await emission when row r is pushed. Lanes read the window at offsets -2..+2
- * straight from the row buffers (VLOAD at x0 + dx).
+ * Row buffers and the kernel's driver loop: kernels/mapping/window.h (the window fields valid,
+ * validity, idepth, var and the window's terms in the ring of 5 rows, the other fields pending).
  *
  * Reference : host/reference/mapping/fill.py. Launcher: host/mapping/fill.py.
  */
 #include "mapping/channels.h"
-#include "mapping/common.h"
-
-#define MAP_FILL_PAD 2
-#define MAP_FILL_STRIDE (MAP_MAX_WIDTH + 2 * MAP_FILL_PAD)
-#define MAP_FILL_WINDOW_ROWS 5
-#define MAP_FILL_PENDING_ROWS 3
+#include "mapping/window.h"
 
 typedef struct {
-    /* window fields, ring of 5 rows: [slot * MAP_FILL_STRIDE + MAP_FILL_PAD + x] */
-    int valid[MAP_FILL_WINDOW_ROWS * MAP_FILL_STRIDE];
-    int validity[MAP_FILL_WINDOW_ROWS * MAP_FILL_STRIDE];
-    float idepth[MAP_FILL_WINDOW_ROWS * MAP_FILL_STRIDE];
-    float var[MAP_FILL_WINDOW_ROWS * MAP_FILL_STRIDE];
+    /* window fields, ring of MAP_WINDOW_ROWS rows: [map_window_at(row, x)] */
+    int valid[MAP_WINDOW_ROWS * MAP_WINDOW_STRIDE];
+    int validity[MAP_WINDOW_ROWS * MAP_WINDOW_STRIDE];
+    float idepth[MAP_WINDOW_ROWS * MAP_WINDOW_STRIDE];
+    float var[MAP_WINDOW_ROWS * MAP_WINDOW_STRIDE];
     /* idepth / var and 1 / var of every pushed pixel: the window's terms, computed once per
      * pixel instead of at each of its 25 uses (the same values) */
-    float wd[MAP_FILL_WINDOW_ROWS * MAP_FILL_STRIDE];
-    float wi_[MAP_FILL_WINDOW_ROWS * MAP_FILL_STRIDE];
-    /* the other fields of the rows awaiting emission, ring of 3 rows: [slot * MAX_WIDTH + x] */
-    int blacklisted[MAP_FILL_PENDING_ROWS * MAP_MAX_WIDTH];
-    int opcode[MAP_FILL_PENDING_ROWS * MAP_MAX_WIDTH];
-    int steps[MAP_FILL_PENDING_ROWS * MAP_MAX_WIDTH];
-    float next_stereo[MAP_FILL_PENDING_ROWS * MAP_MAX_WIDTH];
-    float sidepth[MAP_FILL_PENDING_ROWS * MAP_MAX_WIDTH];
-    float svar[MAP_FILL_PENDING_ROWS * MAP_MAX_WIDTH];
-    float maxgrad[MAP_FILL_PENDING_ROWS * MAP_MAX_WIDTH];
+    float wd[MAP_WINDOW_ROWS * MAP_WINDOW_STRIDE];
+    float wi_[MAP_WINDOW_ROWS * MAP_WINDOW_STRIDE];
+    map_window_pending pending; /* the other fields: [map_window_pending_at(row, x)] */
 } map_fill_state;
 
 /* Mark the padding cells of every window row invalid (only lanes whose result is discarded
  * read them, but their values are then defined). */
 static inline void map_fill_init(__local map_fill_state *st, const map_update u)
 {
-    const int width = u.width;
-    for (int s = 0; s < MAP_FILL_WINDOW_ROWS; ++s) {
-        for (int p = 0; p < MAP_FILL_PAD; ++p) {
-            const int left = s * MAP_FILL_STRIDE + p;
-            const int right = s * MAP_FILL_STRIDE + MAP_FILL_PAD + width + p;
-            st->valid[left] = st->valid[right] = 0;
-            st->validity[left] = st->validity[right] = 0;
-            st->idepth[left] = st->idepth[right] = 0.0f;
-            st->var[left] = st->var[right] = 1.0f;
-        }
+    for (int k = 0; k < MAP_WINDOW_PAD_CELLS; ++k) {
+        const int i = map_window_pad_cell(k, u.width);
+        st->valid[i] = 0;
+        st->validity[i] = 0;
+        st->idepth[i] = 0.0f;
+        st->var[i] = 1.0f;
     }
 }
 
@@ -82,8 +64,7 @@ static inline void map_fill_push(__local map_fill_state *st, const int row, cons
                                  const map_px p)
 {
     const int x0 = bx * MAP_UNROLL;
-    const int wi = (row % MAP_FILL_WINDOW_ROWS) * MAP_FILL_STRIDE + MAP_FILL_PAD + x0;
-    const int ci = (row % MAP_FILL_PENDING_ROWS) * MAP_MAX_WIDTH + x0;
+    const int wi = map_window_at(row, x0);
     VSTORE(p.h.valid, st->valid + wi);
     VSTORE(p.h.validity, st->validity + wi);
     VSTORE(p.h.idepth, st->idepth + wi);
@@ -92,13 +73,7 @@ static inline void map_fill_push(__local map_fill_state *st, const int row, cons
         VSTORE(p.h.idepth / p.h.var, st->wd + wi);
         VSTORE(1.0f / p.h.var, st->wi_ + wi);
     }
-    VSTORE(p.h.blacklisted, st->blacklisted + ci);
-    VSTORE(p.h.opcode, st->opcode + ci);
-    VSTORE(p.steps, st->steps + ci);
-    VSTORE(p.h.next_stereo, st->next_stereo + ci);
-    VSTORE(p.h.sidepth, st->sidepth + ci);
-    VSTORE(p.h.svar, st->svar + ci);
-    VSTORE(p.maxgrad, st->maxgrad + ci);
+    map_window_keep(&st->pending, map_window_pending_at(row, x0), p);
 }
 
 /* Output block bx of row `row` (its input rows row - 2 .. row + 2 must have been pushed when
@@ -107,19 +82,12 @@ static inline void map_fill_emit(__local const map_fill_state *st, const int row
                                  const map_update u, map_px *out)
 {
     const int x0 = bx * MAP_UNROLL;
-    const int wi = (row % MAP_FILL_WINDOW_ROWS) * MAP_FILL_STRIDE + MAP_FILL_PAD + x0;
-    const int ci = (row % MAP_FILL_PENDING_ROWS) * MAP_MAX_WIDTH + x0;
+    const int wi = map_window_at(row, x0);
     out->h.valid = VLOAD(st->valid + wi);
     out->h.validity = VLOAD(st->validity + wi);
     out->h.idepth = VLOAD(st->idepth + wi);
     out->h.var = VLOAD(st->var + wi);
-    out->h.blacklisted = VLOAD(st->blacklisted + ci);
-    out->h.opcode = VLOAD(st->opcode + ci);
-    out->steps = VLOAD(st->steps + ci);
-    out->h.next_stereo = VLOAD(st->next_stereo + ci);
-    out->h.sidepth = VLOAD(st->sidepth + ci);
-    out->h.svar = VLOAD(st->svar + ci);
-    out->maxgrad = VLOAD(st->maxgrad + ci);
+    map_window_restore(&st->pending, map_window_pending_at(row, x0), out);
     if (!u.fill || row < 3 || row >= u.height - 2) return;
 
     const vint x = map_lane_x(x0);
@@ -130,7 +98,7 @@ static inline void map_fill_emit(__local const map_fill_state *st, const int row
     vfloat sum_d = (vfloat)0.0f;
     vfloat sum_w = (vfloat)0.0f;
     for (int dy = -2; dy <= 2; ++dy) {
-        const int base = ((row + dy) % MAP_FILL_WINDOW_ROWS) * MAP_FILL_STRIDE + MAP_FILL_PAD + x0;
+        const int base = map_window_at(row + dy, x0);
         UNROLL_LOOP(5)
         for (int dx = -2; dx <= 2; ++dx) {
             const vint m = VLOAD(st->valid + base + dx) != 0;
@@ -158,35 +126,7 @@ STAGE_KERNEL void map_fill(const map_update u, __global const int *restrict band
                            CH_IN(ch_integrate_to_fill, map_px)
                            CH_OUT(ch_fill_to_regularize, map_px))
 {
-    __local map_fill_state st;
-    CH_OPEN(ch_integrate_to_fill);
-    CH_OPEN(ch_fill_to_regularize);
-    int r0, r1, e0, e1;
-    map_rows(bands, 1, u.height, &r0, &r1);
-    map_rows(bands, 2, u.height, &e0, &e1);
-    const int nbx = u.width / MAP_UNROLL;
-    if (u.width <= MAP_MAX_WIDTH) {
-        map_fill_init(&st, u);
-        for (int r = r0; r < r1; ++r) {
-            PIPELINE_LOOP
-            for (int bx = 0; bx < nbx; ++bx) {
-                map_px p;
-                CH_READ(ch_integrate_to_fill, p);
-                map_fill_push(&st, r, bx, p);
-            }
-            int first, last;
-            map_window_due(r, r1, u.height, e0, e1, &first, &last);
-            for (int e = first; e <= last; ++e) {
-                PIPELINE_LOOP
-                for (int bx = 0; bx < nbx; ++bx) {
-                    map_px q;
-                    map_fill_emit(&st, e, bx, u, &q);
-                    CH_WRITE(ch_fill_to_regularize, q);
-                }
-            }
-        }
-    }
-    CH_CLOSE_READ(ch_integrate_to_fill);
-    CH_CLOSE_WRITE(ch_fill_to_regularize);
+    MAP_WINDOW_STAGE(map_fill, 1, ch_integrate_to_fill, ch_fill_to_regularize,
+                     CH_READ(ch_integrate_to_fill, p), CH_WRITE(ch_fill_to_regularize, q));
 }
 #endif

@@ -85,9 +85,7 @@ STAGE_KERNEL void map_fused(const map_update u, __global const int *restrict ban
             map_unpack_block(records + i, kf_image + i, &b);
             map_check_push(&check_st, r, bx, b);
         }
-        int ce0, ce1;
-        map_window_due(r, r1, u.height, c0, c1, &ce0, &ce1);
-        for (int e = ce0; e <= ce1; ++e) {
+        MAP_WINDOW_DUE_ROWS(e, r, r1, u.height, c0, c1) {
             PIPELINE_LOOP
             for (int bx = 0; bx < nbx; ++bx) {
                 map_checked c;
@@ -108,18 +106,14 @@ STAGE_KERNEL void map_fused(const map_update u, __global const int *restrict ban
                 map_integrate_block(o, u, inc_base, &p);
                 map_fill_push(&fill_st, e, bx, p);
             }
-            int fe0, fe1;
-            map_window_due(e, c1, u.height, f0, f1, &fe0, &fe1);
-            for (int f = fe0; f <= fe1; ++f) {
+            MAP_WINDOW_DUE_ROWS(f, e, c1, u.height, f0, f1) {
                 PIPELINE_LOOP
                 for (int bx = 0; bx < nbx; ++bx) {
                     map_px q;
                     map_fill_emit(&fill_st, f, bx, u, &q);
                     map_reg_push(&reg_st, f, bx, q);
                 }
-                int ge0, ge1;
-                map_window_due(f, f1, u.height, g0, g1, &ge0, &ge1);
-                for (int g = ge0; g <= ge1; ++g) {
+                MAP_WINDOW_DUE_ROWS(g, f, f1, u.height, g0, g1) {
                     PIPELINE_LOOP
                     for (int bx = 0; bx < nbx; ++bx) {
                         map_px z;

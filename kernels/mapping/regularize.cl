@@ -28,10 +28,11 @@
  *   __local map_reg_state st;                      one per compute unit (kernel scope)
  *   map_reg_init(&st, u)                           once, before the first push
  *   map_reg_push(&st, row, bx, px)                 every input block, in stream order
- *   map_window_due(r, r1, height, e0, e1, &f, &l)     after input row r is complete: emit rows f..l
+ *   MAP_WINDOW_DUE_ROWS(e, r, r1, height, e0, e1)  after input row r is complete: the rows due
  *   map_reg_emit(&st, row, bx, u, &out)            every block of each row due, bx in order
- * Row buffers as in fill.cl: window fields in a ring of 5 rows with 2 padding cells each side,
- * the other fields (the centre's own, valid and validity included) in a ring of 3 rows. The window
+ * Row buffers and the kernel's driver loop as in fill.cl (kernels/mapping/window.h): window
+ * fields in the ring of 5 rows, the other fields (the centre's own, valid and validity included)
+ * in the ring of 3 rows. The window
  * holds idepth, var, validity as a float where the pixel is valid and NaN where it is not (one
  * load gives both the mask and the value the sum adds), and 1 / (var + d2 REG_DIST_VAR) for the
  * window's six squared distances d2, the same values the loop would compute, with 6 divisions
@@ -40,57 +41,42 @@
  * Reference : host/reference/mapping/regularize.py. Launcher: host/mapping/regularize.py.
  */
 #include "mapping/channels.h"
-#include "mapping/common.h"
-
-#define MAP_REG_PAD 2
-#define MAP_REG_STRIDE (MAP_MAX_WIDTH + 2 * MAP_REG_PAD)
-#define MAP_REG_WINDOW_ROWS 5
-#define MAP_REG_PENDING_ROWS 3
+#include "mapping/window.h"
 
 typedef struct {
-    /* window fields, ring of 5 rows: [slot * MAP_REG_STRIDE + MAP_REG_PAD + x] */
-    float wvalidity[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE]; /* (float)validity, NaN: not valid */
-    float idepth[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
-    float var[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
+    /* window fields, ring of MAP_WINDOW_ROWS rows: [map_window_at(row, x)] */
+    float wvalidity[MAP_WINDOW_ROWS * MAP_WINDOW_STRIDE]; /* (float)validity, NaN: not valid */
+    float idepth[MAP_WINDOW_ROWS * MAP_WINDOW_STRIDE];
+    float var[MAP_WINDOW_ROWS * MAP_WINDOW_STRIDE];
     /* 1 / (var + d2 REG_DIST_VAR) for the window's six squared distances d2 = 0, 1, 2, 4, 5, 8,
      * computed once per pixel when it is pushed instead of at each of its 25 uses (same value) */
-    float ivar0[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
-    float ivar1[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
-    float ivar2[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
-    float ivar4[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
-    float ivar5[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
-    float ivar8[MAP_REG_WINDOW_ROWS * MAP_REG_STRIDE];
-    /* the other fields of the rows awaiting emission, ring of 3 rows: [slot * MAX_WIDTH + x] */
-    int valid[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
-    int validity[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
-    int blacklisted[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
-    int opcode[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
-    int steps[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
-    float next_stereo[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
-    float sidepth[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
-    float svar[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
-    float maxgrad[MAP_REG_PENDING_ROWS * MAP_MAX_WIDTH];
+    float ivar0[MAP_WINDOW_ROWS * MAP_WINDOW_STRIDE];
+    float ivar1[MAP_WINDOW_ROWS * MAP_WINDOW_STRIDE];
+    float ivar2[MAP_WINDOW_ROWS * MAP_WINDOW_STRIDE];
+    float ivar4[MAP_WINDOW_ROWS * MAP_WINDOW_STRIDE];
+    float ivar5[MAP_WINDOW_ROWS * MAP_WINDOW_STRIDE];
+    float ivar8[MAP_WINDOW_ROWS * MAP_WINDOW_STRIDE];
+    /* the other fields of the rows awaiting emission: [map_window_pending_at(row, x)] */
+    int valid[MAP_WINDOW_PENDING_ROWS * MAP_MAX_WIDTH];
+    int validity[MAP_WINDOW_PENDING_ROWS * MAP_MAX_WIDTH];
+    map_window_pending pending;
 } map_reg_state;
 
 /* Mark the padding cells of every window row invalid (only lanes whose result is discarded
  * read them, but their values are then defined). */
 static inline void map_reg_init(__local map_reg_state *st, const map_update u)
 {
-    const int width = u.width;
-    for (int s = 0; s < MAP_REG_WINDOW_ROWS; ++s) {
-        for (int p = 0; p < MAP_REG_PAD; ++p) {
-            const int left = s * MAP_REG_STRIDE + p;
-            const int right = s * MAP_REG_STRIDE + MAP_REG_PAD + width + p;
-            st->wvalidity[left] = st->wvalidity[right] = NAN;
-            st->idepth[left] = st->idepth[right] = 0.0f;
-            st->var[left] = st->var[right] = 1.0f;
-            st->ivar0[left] = st->ivar0[right] = 1.0f / (1.0f + 0.0f * LSD_REG_DIST_VAR);
-            st->ivar1[left] = st->ivar1[right] = 1.0f / (1.0f + 1.0f * LSD_REG_DIST_VAR);
-            st->ivar2[left] = st->ivar2[right] = 1.0f / (1.0f + 2.0f * LSD_REG_DIST_VAR);
-            st->ivar4[left] = st->ivar4[right] = 1.0f / (1.0f + 4.0f * LSD_REG_DIST_VAR);
-            st->ivar5[left] = st->ivar5[right] = 1.0f / (1.0f + 5.0f * LSD_REG_DIST_VAR);
-            st->ivar8[left] = st->ivar8[right] = 1.0f / (1.0f + 8.0f * LSD_REG_DIST_VAR);
-        }
+    for (int k = 0; k < MAP_WINDOW_PAD_CELLS; ++k) {
+        const int i = map_window_pad_cell(k, u.width);
+        st->wvalidity[i] = NAN;
+        st->idepth[i] = 0.0f;
+        st->var[i] = 1.0f;
+        st->ivar0[i] = 1.0f / (1.0f + 0.0f * LSD_REG_DIST_VAR);
+        st->ivar1[i] = 1.0f / (1.0f + 1.0f * LSD_REG_DIST_VAR);
+        st->ivar2[i] = 1.0f / (1.0f + 2.0f * LSD_REG_DIST_VAR);
+        st->ivar4[i] = 1.0f / (1.0f + 4.0f * LSD_REG_DIST_VAR);
+        st->ivar5[i] = 1.0f / (1.0f + 5.0f * LSD_REG_DIST_VAR);
+        st->ivar8[i] = 1.0f / (1.0f + 8.0f * LSD_REG_DIST_VAR);
     }
 }
 
@@ -99,8 +85,8 @@ static inline void map_reg_push(__local map_reg_state *st, const int row, const 
                                 const map_px p)
 {
     const int x0 = bx * MAP_UNROLL;
-    const int wi = (row % MAP_REG_WINDOW_ROWS) * MAP_REG_STRIDE + MAP_REG_PAD + x0;
-    const int ci = (row % MAP_REG_PENDING_ROWS) * MAP_MAX_WIDTH + x0;
+    const int wi = map_window_at(row, x0);
+    const int ci = map_window_pending_at(row, x0);
     VSTORE(VSEL((vfloat)NAN, VCONVERT(float, p.h.validity), p.h.valid != 0), st->wvalidity + wi);
     VSTORE(p.h.valid, st->valid + ci);
     VSTORE(p.h.validity, st->validity + ci);
@@ -114,16 +100,8 @@ static inline void map_reg_push(__local map_reg_state *st, const int row, const 
         VSTORE(1.0f / (p.h.var + 5.0f * LSD_REG_DIST_VAR), st->ivar5 + wi);
         VSTORE(1.0f / (p.h.var + 8.0f * LSD_REG_DIST_VAR), st->ivar8 + wi);
     }
-    VSTORE(p.h.blacklisted, st->blacklisted + ci);
-    VSTORE(p.h.opcode, st->opcode + ci);
-    VSTORE(p.steps, st->steps + ci);
-    VSTORE(p.h.next_stereo, st->next_stereo + ci);
-    VSTORE(p.h.sidepth, st->sidepth + ci);
-    VSTORE(p.h.svar, st->svar + ci);
-    VSTORE(p.maxgrad, st->maxgrad + ci);
+    map_window_keep(&st->pending, ci, p);
 }
-
-
 
 /* Output block bx of row `row` (its input rows row - 2 .. row + 2 must have been pushed when
  * the row is inside the regularised range). */
@@ -131,19 +109,13 @@ static inline void map_reg_emit(__local const map_reg_state *st, const int row, 
                                 const map_update u, map_px *out)
 {
     const int x0 = bx * MAP_UNROLL;
-    const int wi = (row % MAP_REG_WINDOW_ROWS) * MAP_REG_STRIDE + MAP_REG_PAD + x0;
-    const int ci = (row % MAP_REG_PENDING_ROWS) * MAP_MAX_WIDTH + x0;
+    const int wi = map_window_at(row, x0);
+    const int ci = map_window_pending_at(row, x0);
     out->h.valid = VLOAD(st->valid + ci);
     out->h.validity = VLOAD(st->validity + ci);
     out->h.idepth = VLOAD(st->idepth + wi);
     out->h.var = VLOAD(st->var + wi);
-    out->h.blacklisted = VLOAD(st->blacklisted + ci);
-    out->h.opcode = VLOAD(st->opcode + ci);
-    out->steps = VLOAD(st->steps + ci);
-    out->h.next_stereo = VLOAD(st->next_stereo + ci);
-    out->h.sidepth = VLOAD(st->sidepth + ci);
-    out->h.svar = VLOAD(st->svar + ci);
-    out->maxgrad = VLOAD(st->maxgrad + ci);
+    map_window_restore(&st->pending, ci, out);
     if (!u.regularize || row < 2 || row >= u.height - 2) return;
 
     const vint x = map_lane_x(x0);
@@ -151,7 +123,7 @@ static inline void map_reg_emit(__local const map_reg_state *st, const int row, 
     if (!VANY(centre)) return; /* no lane to regularise: all leave unchanged */
     int rows[5];
     for (int dy = -2; dy <= 2; ++dy)
-        rows[dy + 2] = ((row + dy) % MAP_REG_WINDOW_ROWS) * MAP_REG_STRIDE + MAP_REG_PAD + x0;
+        rows[dy + 2] = map_window_at(row + dy, x0);
     const vfloat c_idepth = out->h.idepth;
     const vfloat c_var = out->h.var;
     vfloat sum = (vfloat)0.0f;
@@ -207,35 +179,7 @@ STAGE_KERNEL void map_regularize(const map_update u, __global const int *restric
                                  CH_IN(ch_fill_to_regularize, map_px)
                                  CH_OUT(ch_regularize_to_pack, map_px))
 {
-    __local map_reg_state st;
-    CH_OPEN(ch_fill_to_regularize);
-    CH_OPEN(ch_regularize_to_pack);
-    int r0, r1, e0, e1;
-    map_rows(bands, 2, u.height, &r0, &r1);
-    map_rows(bands, 3, u.height, &e0, &e1);
-    const int nbx = u.width / MAP_UNROLL;
-    if (u.width <= MAP_MAX_WIDTH) {
-        map_reg_init(&st, u);
-        for (int r = r0; r < r1; ++r) {
-            PIPELINE_LOOP
-            for (int bx = 0; bx < nbx; ++bx) {
-                map_px p;
-                CH_READ(ch_fill_to_regularize, p);
-                map_reg_push(&st, r, bx, p);
-            }
-            int first, last;
-            map_window_due(r, r1, u.height, e0, e1, &first, &last);
-            for (int e = first; e <= last; ++e) {
-                PIPELINE_LOOP
-                for (int bx = 0; bx < nbx; ++bx) {
-                    map_px q;
-                    map_reg_emit(&st, e, bx, u, &q);
-                    CH_WRITE(ch_regularize_to_pack, q);
-                }
-            }
-        }
-    }
-    CH_CLOSE_READ(ch_fill_to_regularize);
-    CH_CLOSE_WRITE(ch_regularize_to_pack);
+    MAP_WINDOW_STAGE(map_reg, 2, ch_fill_to_regularize, ch_regularize_to_pack,
+                     CH_READ(ch_fill_to_regularize, p), CH_WRITE(ch_regularize_to_pack, q));
 }
 #endif

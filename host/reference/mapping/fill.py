@@ -1,8 +1,8 @@
 """Reference of kernels/mapping/fill.cl: fill holes (facts 8.1).
 
 Every pixel depends only on the input (pre-fill) map, so the 5x5 window is evaluated for all
-pixels at once with shifted arrays; the float sums run over the window in the kernel's order
-(dy = -2..2 outer, dx = -2..2 inner), one masked float32 addition per cell.
+pixels at once with shifted arrays (window.py); the float sums run over the window in the
+kernel's order (dy = -2..2 outer, dx = -2..2 inner), one masked float32 addition per cell.
 """
 from __future__ import annotations
 
@@ -11,34 +11,21 @@ import numpy as np
 from ... import constants as C
 from ...mapping import codes as K
 from .integrate import unzero
+from .window import inner_range, window_cells
 
 f32 = np.float32
 
 
-def window(a: np.ndarray, dy: int, dx: int, fill=0) -> np.ndarray:
-    """a shifted so that out[y, x] = a[y + dy, x + dx], ``fill`` outside the image."""
-    h, w = a.shape
-    out = np.full_like(a, fill)
-    ys, yd = slice(max(0, dy), min(h, h + dy)), slice(max(0, -dy), min(h, h - dy))
-    xs, xd = slice(max(0, dx), min(w, w + dx)), slice(max(0, -dx), min(w, w - dx))
-    out[yd, xd] = a[ys, xs]
-    return out
-
-
 def filled_range(h: int, w: int) -> np.ndarray:
     """(H, W) bool: the pixels fill holes may change, 3 <= x < w - 2 and 3 <= y < h - 2."""
-    y, x = np.mgrid[0:h, 0:w]
-    return (x >= 3) & (x < w - 2) & (y >= 3) & (y < h - 2)
+    return inner_range(h, w, 3)
 
 
 def validity_sum(px: np.ndarray) -> np.ndarray:
     """(H, W) int: V, the 5x5 sum of the validity of valid pixels (0 outside the image)."""
-    hyp = px["h"]
-    v = np.where(hyp["valid"] != 0, hyp["validity"], 0).astype(np.int64)
-    out = np.zeros(v.shape, np.int64)
-    for dy in range(-2, 3):
-        for dx in range(-2, 3):
-            out += window(v, dy, dx)
+    out = np.zeros(px.shape, np.int64)
+    for c in window_cells(px["h"], rows_outer=True):
+        out += np.where(c.valid, c.validity, 0)
     return out
 
 
@@ -54,13 +41,10 @@ def map_fill(px: np.ndarray, u) -> np.ndarray:
     sum_d = np.zeros((h, w), f32)
     sum_w = np.zeros((h, w), f32)
     with np.errstate(all="ignore"):
-        for dy in range(-2, 3):
-            for dx in range(-2, 3):
-                m = window(valid, dy, dx, False)
-                var = window(hyp["var"], dy, dx, f32(1))
-                vsum = vsum + np.where(m, window(hyp["validity"], dy, dx), 0).astype(np.int32)
-                sum_d = np.where(m, sum_d + window(hyp["idepth"], dy, dx) / var, sum_d)
-                sum_w = np.where(m, sum_w + f32(1) / var, sum_w)
+        for c in window_cells(hyp, rows_outer=True):
+            vsum = vsum + np.where(c.valid, c.validity, 0).astype(np.int32)
+            sum_d = np.where(c.valid, sum_d + c.idepth / c.var, sum_d)
+            sum_w = np.where(c.valid, sum_w + f32(1) / c.var, sum_w)
         new_idepth = unzero(sum_d / sum_w)
     candidate = filled_range(h, w) & ~valid & (px["maxgrad"] >= f32(C.MIN_USE_GRAD))
     fill = candidate & (((hyp["blacklisted"] >= C.MIN_BLACKLIST) & (vsum > C.VAL_SUM_MIN_FOR_CREATE))
