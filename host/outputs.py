@@ -102,11 +102,10 @@ def _evaluate_trajectory(sequence, stamps: np.ndarray, poses: np.ndarray, align:
         return None, named
     ev = evaluate_trajectory(stamps, poses, stamps[ok], gt[ok], align=align)
     ev["align"] = align
-    A = np.array(ev["ate_alignment"])
+    A = np.array(ev["ate_alignment"])  # s R | t
     s = float(ev.get("ate_scale", 1.0)) if align == "sim3" else 1.0
-    R = A[:3, :3] / s if (align == "sim3" and s > 0) else A[:3, :3]
-    aligned = (transform_trajectory(poses, R, A[:3, 3], s) if align == "sim3"
-               else transform_trajectory(poses, R, A[:3, 3]))
+    R = A[:3, :3] / s if s > 0 else A[:3, :3]
+    aligned = transform_trajectory(poses, R, A[:3, 3], s)
     return ev, {label: aligned[:, :3], "ground truth": gt[ok][:, :3]}
 
 
