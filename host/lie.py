@@ -40,7 +40,7 @@ so they are not :mod:`lsdflow.errors` classes; code that reads poses from files 
 from __future__ import annotations
 
 import math
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -243,10 +243,17 @@ def vee(W: ArrayLike) -> Array:
     return 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
 
 
-def _so3_exp(w: Array) -> Array:
+def _quadratic_in_hat(w: Array, first: Callable[[float], float],
+                      second: Callable[[float], float]) -> Array:
+    """``I + first(theta) hat(w) + second(theta) hat(w)^2`` with theta = |w|: the form of
+    exp, of the left Jacobian J and of J^-1 on SO(3)."""
     theta = float(np.linalg.norm(w))
     W = _hat(w)
-    return _I3 + _sinc(theta) * W + _one_minus_cos_over_sq(theta) * (W @ W)
+    return _I3 + first(theta) * W + second(theta) * (W @ W)
+
+
+def _so3_exp(w: Array) -> Array:
+    return _quadratic_in_hat(w, _sinc, _one_minus_cos_over_sq)
 
 
 def so3_exp(w: ArrayLike) -> Array:
@@ -354,9 +361,7 @@ def so3_log(R: ArrayLike) -> Array:
 
 
 def _left_jacobian(w: Array) -> Array:
-    theta = float(np.linalg.norm(w))
-    W = _hat(w)
-    return _I3 + _one_minus_cos_over_sq(theta) * W + _theta_minus_sin_over_cube(theta) * (W @ W)
+    return _quadratic_in_hat(w, _one_minus_cos_over_sq, _theta_minus_sin_over_cube)
 
 
 def so3_left_jacobian(w: ArrayLike) -> Array:
@@ -364,10 +369,13 @@ def so3_left_jacobian(w: ArrayLike) -> Array:
     return _left_jacobian(_vector(w, 3, "w"))
 
 
+def _minus_half(theta: float) -> float:
+    return -0.5
+
+
 def _left_jacobian_inverse(w: Array) -> Array:
-    theta = float(np.linalg.norm(w))
-    W = _hat(w)
-    return _I3 - 0.5 * W + _left_jacobian_inverse_coefficient(theta) * (W @ W)
+    # I + (-0.5) W is I - 0.5 W to the bit (x - y is x + (-y) in IEEE arithmetic)
+    return _quadratic_in_hat(w, _minus_half, _left_jacobian_inverse_coefficient)
 
 
 def so3_left_jacobian_inverse(w: ArrayLike) -> Array:
@@ -416,29 +424,25 @@ def _fmt(values: Array) -> str:
     return "[" + ", ".join(f"{v:.6g}" for v in values) + "]"
 
 
-# --------------------------------------------------------------------------------------------
-# SE(3)
-# --------------------------------------------------------------------------------------------
-class SE3:
-    """A rigid transform p -> R p + t. Values are immutable; R and t are read-only arrays."""
+def _positive_scale(s: float) -> float:
+    scale = _scalar(s, "s")
+    if scale <= 0.0:
+        raise ValueError(f"scale s must be > 0, got {scale}")
+    return scale
+
+
+class _RotationTranslation:
+    """What SE3 and Sim3 both carry: a rotation R and a translation t (read-only arrays)."""
 
     __slots__ = ("_R", "_t")
 
-    def __init__(self, R: Optional[ArrayLike] = None, t: Optional[ArrayLike] = None) -> None:
-        """``SE3()`` is the identity; ``R`` must be a rotation (within 1e-6), ``t`` a 3-vector."""
+    def _set_checked(self, R: Optional[ArrayLike], t: Optional[ArrayLike]) -> None:
+        """R (identity if None) must be a rotation within 1e-6, t (zero if None) a 3-vector."""
         R_arr = np.eye(3) if R is None else _matrix(R, (3, 3), "R")
         t_arr = np.zeros(3) if t is None else _vector(t, 3, "t")
         _check_rotation(R_arr, "R")
         self._R = _read_only(R_arr)
         self._t = _read_only(t_arr)
-
-    @classmethod
-    def _trusted(cls, R: Array, t: Array) -> "SE3":
-        """Build without checks from arrays this module computed (they are taken over)."""
-        obj = cls.__new__(cls)
-        obj._R = _read_only(R)
-        obj._t = _read_only(t)
-        return obj
 
     @property
     def R(self) -> Array:
@@ -449,6 +453,34 @@ class SE3:
     def t(self) -> Array:
         """Translation (3,, read-only)."""
         return self._t
+
+    def translation_norm(self) -> float:
+        return float(np.linalg.norm(self._t))
+
+    def rotation_angle(self) -> float:
+        """Rotation angle in radians, in [0, pi]."""
+        return float(np.linalg.norm(_so3_log(self._R)))
+
+
+# --------------------------------------------------------------------------------------------
+# SE(3)
+# --------------------------------------------------------------------------------------------
+class SE3(_RotationTranslation):
+    """A rigid transform p -> R p + t. Values are immutable; R and t are read-only arrays."""
+
+    __slots__ = ()
+
+    def __init__(self, R: Optional[ArrayLike] = None, t: Optional[ArrayLike] = None) -> None:
+        """``SE3()`` is the identity; ``R`` must be a rotation (within 1e-6), ``t`` a 3-vector."""
+        self._set_checked(R, t)
+
+    @classmethod
+    def _trusted(cls, R: Array, t: Array) -> "SE3":
+        """Build without checks from arrays this module computed (they are taken over)."""
+        obj = cls.__new__(cls)
+        obj._R = _read_only(R)
+        obj._t = _read_only(t)
+        return obj
 
     @classmethod
     def identity(cls) -> "SE3":
@@ -528,13 +560,6 @@ class SE3:
         adj[3:, 3:] = self._R
         return adj
 
-    def translation_norm(self) -> float:
-        return float(np.linalg.norm(self._t))
-
-    def rotation_angle(self) -> float:
-        """Rotation angle in radians, in [0, pi]."""
-        return float(np.linalg.norm(_so3_log(self._R)))
-
     def __repr__(self) -> str:
         return f"SE3(t={_fmt(self._t)}, q_xyzw={_fmt(_rot_to_quat(self._R))})"
 
@@ -563,23 +588,16 @@ def _split_homogeneous(M: ArrayLike) -> tuple[Array, Array]:
 # --------------------------------------------------------------------------------------------
 # Sim(3)
 # --------------------------------------------------------------------------------------------
-class Sim3:
+class Sim3(_RotationTranslation):
     """A similarity transform p -> s R p + t with scale s > 0. Immutable like :class:`SE3`."""
 
-    __slots__ = ("_R", "_t", "_s")
+    __slots__ = ("_s",)
 
     def __init__(self, R: Optional[ArrayLike] = None, t: Optional[ArrayLike] = None,
                  s: float = 1.0) -> None:
         """``Sim3()`` is the identity; ``R`` a rotation (within 1e-6), ``t`` a 3-vector, s > 0."""
-        R_arr = np.eye(3) if R is None else _matrix(R, (3, 3), "R")
-        t_arr = np.zeros(3) if t is None else _vector(t, 3, "t")
-        _check_rotation(R_arr, "R")
-        scale = _scalar(s, "s")
-        if scale <= 0.0:
-            raise ValueError(f"scale s must be > 0, got {scale}")
-        self._R = _read_only(R_arr)
-        self._t = _read_only(t_arr)
-        self._s = scale
+        self._set_checked(R, t)
+        self._s = _positive_scale(s)
 
     @classmethod
     def _trusted(cls, R: Array, t: Array, s: float) -> "Sim3":
@@ -588,16 +606,6 @@ class Sim3:
         obj._t = _read_only(t)
         obj._s = float(s)
         return obj
-
-    @property
-    def R(self) -> Array:
-        """Rotation matrix (3x3, read-only)."""
-        return self._R
-
-    @property
-    def t(self) -> Array:
-        """Translation (3,, read-only)."""
-        return self._t
 
     @property
     def s(self) -> float:
@@ -678,21 +686,11 @@ class Sim3:
         """The similarity with T's rotation and translation and scale ``s``."""
         if not isinstance(T, SE3):
             raise ValueError(f"T must be an SE3, got {type(T).__name__}")
-        scale = _scalar(s, "s")
-        if scale <= 0.0:
-            raise ValueError(f"scale s must be > 0, got {scale}")
-        return cls._trusted(T.R.copy(), T.t.copy(), scale)
+        return cls._trusted(T.R.copy(), T.t.copy(), _positive_scale(s))
 
     def to_se3(self) -> SE3:
         """The rigid transform with this rotation and translation (the scale is dropped)."""
         return SE3._trusted(self._R.copy(), self._t.copy())
-
-    def translation_norm(self) -> float:
-        return float(np.linalg.norm(self._t))
-
-    def rotation_angle(self) -> float:
-        """Rotation angle in radians, in [0, pi]."""
-        return float(np.linalg.norm(_so3_log(self._R)))
 
     def __repr__(self) -> str:
         return (f"Sim3(t={_fmt(self._t)}, q_xyzw={_fmt(_rot_to_quat(self._R))}, "

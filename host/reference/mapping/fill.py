@@ -21,34 +21,38 @@ def filled_range(h: int, w: int) -> np.ndarray:
     return inner_range(h, w, 3)
 
 
-def validity_sum(px: np.ndarray) -> np.ndarray:
-    """(H, W) int: V, the 5x5 sum of the validity of valid pixels (0 outside the image)."""
-    out = np.zeros(px.shape, np.int64)
-    for c in window_cells(px["h"], rows_outer=True):
-        out += np.where(c.valid, c.validity, 0)
-    return out
-
-
-def map_fill(px: np.ndarray, u) -> np.ndarray:
-    """(H, W) map_px and the update's map_update -> (H, W) map_px with the holes filled."""
-    out = px.copy()
-    if not u["fill"]:
-        return out
-    hyp = px["h"]
-    h, w = hyp.shape
-    valid = hyp["valid"] != 0
-    vsum = np.zeros((h, w), np.int32)
-    sum_d = np.zeros((h, w), f32)
-    sum_w = np.zeros((h, w), f32)
+def fill_sums(hyp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The window sums of every pixel of the map_hyp array ``hyp``: V (int32), sumD and sumW
+    (float32), over the valid pixels of its window in the kernel's order."""
+    vsum = np.zeros(hyp.shape, np.int32)
+    sum_d = np.zeros(hyp.shape, f32)
+    sum_w = np.zeros(hyp.shape, f32)
     with np.errstate(all="ignore"):
         for c in window_cells(hyp, rows_outer=True):
             vsum = vsum + np.where(c.valid, c.validity, 0).astype(np.int32)
             sum_d = np.where(c.valid, sum_d + c.idepth / c.var, sum_d)
             sum_w = np.where(c.valid, sum_w + f32(1) / c.var, sum_w)
+    return vsum, sum_d, sum_w
+
+
+def validity_sum(px: np.ndarray) -> np.ndarray:
+    """(H, W) int32: V, the 5x5 sum of the validity of valid pixels (0 outside the image)."""
+    return fill_sums(px["h"])[0]
+
+
+def map_fill(px: np.ndarray, u) -> np.ndarray:
+    """(H, W) map_px and the update's map_update -> (H, W) map_px with the holes filled."""
+    if not u["fill"]:
+        return px.copy()
+    hyp = px["h"]
+    vsum, sum_d, sum_w = fill_sums(hyp)
+    with np.errstate(all="ignore"):
         new_idepth = unzero(sum_d / sum_w)
-    candidate = filled_range(h, w) & ~valid & (px["maxgrad"] >= f32(C.MIN_USE_GRAD))
+    candidate = (filled_range(*hyp.shape) & (hyp["valid"] == 0)
+                 & (px["maxgrad"] >= f32(C.MIN_USE_GRAD)))
     fill = candidate & (((hyp["blacklisted"] >= C.MIN_BLACKLIST) & (vsum > C.VAL_SUM_MIN_FOR_CREATE))
                         | (vsum > C.VAL_SUM_MIN_FOR_UNBLACKLIST))
+    out = px.copy()
     o = out["h"]
     o["valid"] = np.where(fill, 1, o["valid"])
     o["blacklisted"] = np.where(fill, 0, o["blacklisted"])
