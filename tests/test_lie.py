@@ -221,6 +221,33 @@ def test_quat_to_rot_normalises_its_input():
                                rtol=0, atol=1e-15)
 
 
+def test_quaternion_conversions_of_a_stack_are_those_of_each_element():
+    # the one conversion serves single poses (SE3.to_tum) and trajectories (evaluate) alike
+    rng = np.random.default_rng(21)
+    q = rng.normal(size=(3, 4, 4))
+    R = quat_to_rot(q)
+    assert R.shape == (3, 4, 3, 3)
+    q_back = rot_to_quat(R)
+    assert q_back.shape == (3, 4, 4)
+    for i in range(3):
+        for j in range(4):
+            np.testing.assert_array_equal(R[i, j], quat_to_rot(q[i, j]))
+            np.testing.assert_array_equal(q_back[i, j], rot_to_quat(R[i, j]))
+    assert rot_to_quat(np.zeros((0, 3, 3))).shape == (0, 4)
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: rot_to_quat(np.zeros((5, 3, 2))), "shape"),
+    (lambda: quat_to_rot(np.zeros((5, 3))), "shape"),
+    (lambda: quat_to_rot(np.array([[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])),
+     r"q_xyzw\[1\].*zero"),
+    (lambda: rot_to_quat(np.full((2, 3, 3), math.nan)), "finite"),
+])
+def test_bad_stacks_raise_value_error(call, message):
+    with pytest.raises(ValueError, match=message):
+        call()
+
+
 @by_case
 def test_rot_to_quat_inverts_quat_to_rot_with_nonnegative_w(case):
     for w in rotation_vectors(case):

@@ -95,7 +95,8 @@ def test_groundtruth_for_uses_the_same_one_to_one_association(tmp_path):
     stamps = np.array([1.1006, 1.1004, 1.50])
     got = seq.groundtruth_for(stamps)
     match = associate(stamps, gt_t)
-    assert match.tolist() == [int(np.argmin(np.abs(gt_t - 1.11))), int(np.argmin(np.abs(gt_t - 1.10))), -1]
+    k110, k111 = (int(np.argmin(np.abs(gt_t - s))) for s in (1.10, 1.11))
+    assert match.tolist() == [k111, k110, -1]
     np.testing.assert_array_equal(got[:2], gt_p[match[:2]])
     assert np.isnan(got[2]).all()
 
