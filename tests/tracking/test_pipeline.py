@@ -95,7 +95,7 @@ def test_dataflow_and_fused_are_bit_identical(runtime, camera, frame, keypoints,
                                 R, t)
     fu, res_fu, flags_fu = _run(runtime, _params(setting, "fused"), camera, frame, keypoints,
                                 R, t)
-    assert_exact(fu.result_host, df.result_host, "per-compute-unit sums, fused vs dataflow")
+    assert_bitexact(fu.result_host, df.result_host, "per-compute-unit sums, fused vs dataflow")
     assert_exact(flags_fu, flags_df, "flags, fused vs dataflow")
 
 
@@ -128,7 +128,7 @@ def test_evaluating_twice_gives_identical_results(runtime, camera, frame, keypoi
     first = pipe.evaluate(kps, fb, camera, R, t)
     flags_first = pipe.last_flags()
     second = pipe.evaluate(kps, fb, camera, R, t)
-    assert_exact(second.sums, first.sums, "sums of the second evaluation")
+    assert_bitexact(second.sums, first.sums, "sums of the second evaluation")
     assert_exact(pipe.last_flags(), flags_first, "flags of the second evaluation")
 
 
@@ -151,8 +151,8 @@ def test_changing_only_the_pose_rebinds_it(runtime, camera, frame, keypoints, va
     _check_against_reference(res_b, flags_b, pipe, camera, frame, keypoints, *pose_b, "pose B",
                              host_b)
     _, fresh_b, _ = _run(runtime, params, camera, frame, keypoints, *pose_b)
-    assert_exact(res_b.sums, fresh_b.sums, "pose B, re-bound vs fresh pipeline")
-    assert_exact(res_a2.sums, res_a.sums, "pose A evaluated again")
+    assert_bitexact(res_b.sums, fresh_b.sums, "pose B, re-bound vs fresh pipeline")
+    assert_bitexact(res_a2.sums, res_a.sums, "pose A evaluated again")
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
