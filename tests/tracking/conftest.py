@@ -19,6 +19,8 @@ What lives here
   :func:`assert_close`, :func:`assert_sums_close`: comparisons whose failure message names the
   indices and both values.
 * :func:`sum_scales`, :func:`sum_tolerance`: the float32 accumulation error bound used for sums.
+* :func:`banked_sums`: the accumulate kernel's float32 sums replayed in its fixed bank/lane order
+  (what the per-CU sums must equal bit for bit; the float64 reference is the exact answer).
 
 Conventions as in the kernels: the pose (R, t) maps keyframe coordinates to frame coordinates;
 per-point arrays are the structured dtypes of host/tracking/types.py; "slots" are keypoints plus
