@@ -36,6 +36,14 @@ def _add_sequence_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--calib", metavar="FILE", help="camera calibration file (LSD-SLAM / DSO format)")
     p.add_argument("--camera", choices=("tum1", "tum2", "tum3"), help="TUM Freiburg camera preset")
     p.add_argument("--max-frames", type=int, metavar="N", help="process at most N frames")
+    p.add_argument("--groundtruth", metavar="FILE",
+                   help="ground truth for any layout: TUM, EuRoC CSV or KITTI form, detected from "
+                        "the content (replaces the sequence's own)")
+    p.add_argument("--fps", type=float, metavar="F",
+                   help="frame rate of a layout without timestamps (image folder without "
+                        "times.txt, video whose container has none)")
+    p.add_argument("--no-photometric", dest="photometric", action="store_false",
+                   help="ignore a TUM-mono photometric calibration (pcalib.txt, vignette.png)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -43,8 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
         "Semi-dense direct monocular SLAM (LSD-SLAM family) as OpenCL dataflow kernels."))
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("run", help="run on a camera sequence (TUM RGB-D layout)")
-    p.add_argument("sequence", type=Path, help="sequence folder (rgb.txt, rgb/, depth.txt, ...)")
+    p = sub.add_parser("run", help="run on a camera sequence (TUM RGB-D, TUM mono, EuRoC, KITTI, image folder, video)")
+    p.add_argument("sequence", type=Path, help="sequence folder (layout detected from its files) or video file")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     p.add_argument("--pose-source", choices=("track", "groundtruth"), default="track",
                    help="track: full monocular SLAM (default); groundtruth: map with the sequence's "
@@ -97,7 +105,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("devices", help="list OpenCL devices")
     p = sub.add_parser("params", help="print the tunable parameters")
-    p.add_argument("--what", choices=("tracking", "mapping"), default="tracking")
+    p.add_argument("--what", choices=("tracking", "mapping", "sim3"), default="tracking")
+
+    from .model import add_model_arguments
+    add_model_arguments(sub.add_parser(
+        "model", help="predict FPGA cycles and ms per frame / update of a run's workload on a "
+                      "design point (thesis ch. 4-5)"))
     return ap
 
 
@@ -146,7 +159,8 @@ def _open(args):
     from .datasets import open_sequence
 
     return open_sequence(args.sequence, calib=args.calib, camera=args.camera,
-                         max_frames=args.max_frames)
+                         max_frames=args.max_frames, groundtruth=getattr(args, "groundtruth", None),
+                         fps=getattr(args, "fps", None), photometric=getattr(args, "photometric", True))
 
 
 def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
@@ -168,12 +182,13 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
     if len(seq) == 0:
         raise InputError(f"{args.sequence}: the sequence has no frames")
     if getattr(seq, "has_groundtruth", False):
-        seq.groundtruth()  # parse groundtruth.txt now: a malformed line fails before tracking
+        seq.groundtruth()  # parse the ground truth now: a malformed line fails before tracking
     gt = None
     if pose_source == "groundtruth":
         if not getattr(seq, "has_groundtruth", False):
-            raise InputError(f"{args.sequence}: --pose-source groundtruth needs groundtruth.txt")
-        gt = groundtruth_matrices(seq, f"{args.sequence}/groundtruth.txt")
+            raise InputError(f"{args.sequence}: --pose-source groundtruth needs ground truth "
+                             "(groundtruth.txt, the layout's own, or --groundtruth FILE)")
+        gt = groundtruth_matrices(seq, seq.groundtruth_source)
     rt = default_runtime(args.device, "tracking" if depth_source == "dataset" else "mapping")
     tparams = tracking_params(args, rt.name)
     quiet = args.quiet if quiet is None else quiet
@@ -293,10 +308,18 @@ def cmd_devices(args) -> int:
 
 def cmd_params(args) -> int:
     from .mapping.params import MAPPING_PARAMS
+    from .sim3.params import SIM3_PARAMS
     from .tracking.params import TRACKING_PARAMS
 
-    print((MAPPING_PARAMS if args.what == "mapping" else TRACKING_PARAMS).markdown())
+    tables = {"tracking": TRACKING_PARAMS, "mapping": MAPPING_PARAMS, "sim3": SIM3_PARAMS}
+    print(tables[args.what].markdown())
     return 0
+
+
+def cmd_model(args) -> int:
+    from .model import main_model
+
+    return main_model(args)
 
 
 def _one_line(message: str) -> str:
@@ -307,7 +330,8 @@ def _one_line(message: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     handlers = {"run": lambda a: (cmd_run(a), 0)[1], "demo": cmd_demo, "synth": cmd_synth,
-                "bench": cmd_bench, "devices": cmd_devices, "params": cmd_params}
+                "bench": cmd_bench, "devices": cmd_devices, "params": cmd_params,
+                "model": cmd_model}
     try:
         return handlers[args.command](args)
     except LsdflowError as exc:

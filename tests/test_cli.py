@@ -322,3 +322,31 @@ def test_bench_json_prints_one_object_with_the_timing_keys(synth_seq, capfd):
         assert key in result, key
     assert result["frames"] == 3 and result["reference_frames"] == 1
     assert result["keypoints_median"] > 1000 and isinstance(result["device"], str)
+
+
+def test_params_prints_the_sim3_table(capfd):
+    assert main(["params", "--what", "sim3"]) == 0
+    out = capfd.readouterr().out
+    for name in ("SIM3_BANKS", "SIM3_UNROLL", "SIM3_CU", "SIM3_VARIANT"):
+        assert f"`{name}`" in out
+    assert "TRACK_BANKS" not in out
+
+
+def test_model_predicts_from_a_runs_stats(small_seq, tmp_path, capfd):
+    out = tmp_path / "out"
+    assert run(small_seq, out) == 0
+    capfd.readouterr()
+    assert main(["model", str(out / "stats.json"), "--json"]) == 0
+    got = json.loads(capfd.readouterr().out)
+    assert "tracking" in got and "mapping" in got
+
+
+def test_groundtruth_flag_replaces_the_sequences_own(small_seq, tmp_path, capfd):
+    """--groundtruth FILE reaches the reader: a file whose every pose is missing for the run's
+    stamps is refused by --pose-source groundtruth, naming that file."""
+    seq = copy_seq(small_seq, tmp_path / "s")
+    gt = tmp_path / "other_gt.txt"
+    gt.write_text("5000000000.0 0 0 0 0 0 0 1\n5000000001.0 0 0 0 0 0 0 1\n")
+    out = tmp_path / "out"
+    rc = run(seq, out, "--pose-source", "groundtruth", "--groundtruth", str(gt))
+    assert_clean_error(rc, capfd, out, "other_gt.txt")

@@ -223,6 +223,11 @@ class TumRgbdSequence:
     def has_groundtruth(self) -> bool:
         return self._gt_file.is_file()
 
+    @property
+    def groundtruth_source(self) -> str | None:
+        """The file the ground truth comes from (None without ground truth)."""
+        return str(self._gt_file) if self.has_groundtruth else None
+
     def groundtruth(self) -> tuple[np.ndarray, np.ndarray]:
         """``(stamps (N,), poses (N, 7))``, poses ``tx ty tz qx qy qz qw`` camera-to-world, sorted."""
         if self._gt is None:
