@@ -48,35 +48,38 @@ GT_EARLY = 5
 
 # --- bounds (measured on PoCL, 640x480, 'xyz' seed 0; the runs are deterministic, the margins
 # --- cover other devices' float rounding changing a few stereo decisions)
-#: coverage of keyframe 0 after 17 updates + finalize: measured 0.569. Stereo from an empty map
-#: reaches only textured pixels (maxGrad >= 5): 63 % of this keyframe. 0.50 leaves room for a
-#: few percent of pixels to flip on another device.
+#: coverage of keyframe 0 after 17 updates + finalize: measured 0.569 on 2026-12-17 (AMD EPYC,
+#: PoCL 3.0). Stereo from an empty map reaches only textured pixels (maxGrad >= 5): 63 % of this
+#: keyframe. 0.50 (1.14x below) leaves room for a few percent of pixels to flip on another device.
 GT_COVERAGE_MIN = 0.50
 #: relative inverse-depth error |rho - rho_gt| / rho_gt: measured median 0.0041, p90 0.023
 #: (the lead measured 0.004 / 0.024 on 30 frames). At the largest baseline of the run (13 cm,
 #: frame 17) one whole pixel of disparity is ~6 % of the median inverse depth, so 0.4 % is
-#: ~0.07 px of matching precision on the 8-bit renders. Bounds about 2x the measured values.
-GT_REL_MEDIAN_MAX = 0.008
-GT_REL_P90_MAX = 0.05
+#: ~0.07 px of matching precision on the 8-bit renders. Bounds about 1.4x the measured values:
+#: measured 0.00408 / 0.0235 on 2026-12-17 (AMD EPYC, PoCL 3.0).
+GT_REL_MEDIAN_MAX = 0.0058
+GT_REL_P90_MAX = 0.033
 #: monocular ATE after Sim(3) alignment, 40 frames: measured 6.5 mm RMSE (the lead measured
 #: 6.2 mm on 60 frames) over a trajectory spanning 11 x 8 x 9 cm; the first keyframe starts
-#: from random depth. 12 mm is about 2x the measured value and a tenth of the extent.
-TRACK_ATE_MAX_M = 0.012
+#: from random depth. Measured 6.55 mm on 2026-12-17 (AMD EPYC, PoCL 3.0); 9.2 mm is 1.4x.
+TRACK_ATE_MAX_M = 0.0092
 #: initialTrackedResidual (Huber-weighted squared photometric error per used point, grey
 #: levels^2): measured 1.2 .. 2.7, median 1.42 (2.7 on the first frame tracked on the propagated
 #: keyframe). For scale, on keyframe 0 of the ground-truth run frame 5 gives 1.29 at its true
 #: pose, 2.52 with the pose shifted 7 mm (about a pixel at level 0) and 4.26 shifted 15 mm.
+#: Measured median 1.419, max 2.697 on 2026-12-17 (AMD EPYC, PoCL 3.0): bounds 1.41x, 1.30x.
 TRACK_RESIDUAL_MEDIAN_MAX = 2.0
 TRACK_RESIDUAL_MAX = 3.5
-#: share of good points (good / (good + bad)) per tracked frame: measured >= 0.971
-TRACK_GOOD_SHARE_MIN = 0.93
+#: share of good points (good / (good + bad)) per tracked frame: measured >= 0.9711 on 2026-12-17
+#: (AMD EPYC, PoCL 3.0), i.e. <= 2.89 % bad; the bound allows 1.4x that, 4 % bad
+TRACK_GOOD_SHARE_MIN = 0.96
 #: tracking frame 30 on keyframe 24, whose depth was propagated from the ground-truth-pose map
-#: of keyframe 0: measured 0.6 mm translation and 0.01 degree rotation error for a 56 mm motion.
-#: Bounds 2 mm / 0.1 degree. Measured failures for scale: propagating with the inverse of the
-#: keyframe-to-keyframe pose misses by 36 mm, not moving the depth at all by 29 mm, a map 20 %
-#: too near by 10 mm.
-PROPAGATED_TRACK_T_MAX_M = 0.002
-PROPAGATED_TRACK_R_MAX_DEG = 0.1
+#: of keyframe 0: measured 0.617 mm translation and 0.0096 degree rotation error for a 56 mm
+#: motion on 2026-12-17 (AMD EPYC, PoCL 3.0). Bounds 0.9 mm / 0.0135 degree (1.46x, 1.41x).
+#: Measured failures for scale: propagating with the inverse of the keyframe-to-keyframe pose
+#: misses by 36 mm, not moving the depth at all by 29 mm, a map 20 % too near by 10 mm.
+PROPAGATED_TRACK_T_MAX_M = 0.0009
+PROPAGATED_TRACK_R_MAX_DEG = 0.0135
 
 
 # ------------------------------------------------------------------------------- fixtures ----
@@ -175,10 +178,11 @@ def test_groundtruth_run_maps_every_frame_on_one_keyframe(gt_run):
 def test_more_updates_reduce_depth_error_and_variance(gt_run):
     early = evaluate_keyframes([gt_run.early], metric=True)["keyframes"][0]
     final = evaluate_keyframes([gt_run.final], metric=True)["keyframes"][0]
-    # measured: median 2.0 % -> 0.41 %, p90 10 % -> 2.3 %, median variance 2.2e-3 -> 1.1e-4
-    assert final["rel_err_median"] < 0.5 * early["rel_err_median"], (early, final)
-    assert final["rel_err_p90"] < 0.5 * early["rel_err_p90"], (early, final)
-    assert np.nanmedian(gt_run.final.var) < 0.25 * np.nanmedian(gt_run.early.var)
+    # measured on 2026-12-17 (AMD EPYC, PoCL 3.0): median 2.02 % -> 0.408 % (x 0.202), p90
+    # 10.1 % -> 2.35 % (x 0.233), median variance 2.18e-3 -> 1.08e-4 (x 0.0495); bounds 1.4x
+    assert final["rel_err_median"] < 0.28 * early["rel_err_median"], (early, final)
+    assert final["rel_err_p90"] < 0.33 * early["rel_err_p90"], (early, final)
+    assert np.nanmedian(gt_run.final.var) < 0.07 * np.nanmedian(gt_run.early.var)
 
 
 # ------------------------------------------------------------------------ monocular SLAM ----
