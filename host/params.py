@@ -16,14 +16,20 @@ Tuning-result file (``tuning/*.json``)::
       "measured": {"track_ms_median": 5.1, ...},       (optional, free-form)
       "default": true                                  (optional: prefer this file's device
                                                          when no device is given)
+      "fingerprint": {"cpu_family": "25", ...},        (optional: only on a device whose
+                                                         fingerprint has these fields, see
+                                                         lsdflow.fingerprint; written by
+                                                         `lsdflow tune`)
+      "image_size": "640x480"                          (optional: only for this input size)
     }
 """
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 from .errors import InputError, ParamError
 from .io import write_json
@@ -55,8 +61,10 @@ class Param:
     def check(self, value: Any, source: str) -> int | str:
         v = value
         if isinstance(self.default, int) and not isinstance(v, bool):
-            if isinstance(v, str) and v.strip().lstrip("-").isdigit():
-                v = int(v)
+            # ASCII digits with at most one sign only: "--1" or "²" (str.isdigit accepts
+            # superscripts that int() refuses) are not numbers of this table
+            if isinstance(v, str) and re.fullmatch(r"[+-]?[0-9]+", v.strip()):
+                v = int(v.strip())
             elif isinstance(v, float) and v.is_integer():
                 v = int(v)
         if v not in self.choices:
@@ -109,6 +117,36 @@ class ParamTable:
         return "\n".join(rows)
 
 
+def reduction_params(prefix: str, banks_doc: str, gather_doc: str, variant_doc: str
+                     ) -> list[Param]:
+    """The parameters every reduction pipeline (host/reduction.py) has, named ``{prefix}_*``:
+    BANKS, UNROLL, FIXED_POINT, CU, GATHER (compile-time) and VARIANT (host); the docs that
+    differ between pipelines are arguments. Use with :func:`banks_multiple_of_unroll`."""
+    return [
+        Param(f"{prefix}_BANKS", 16, (1, 2, 4, 8, 16, 32, 64),
+              f"{banks_doc}; a multiple of {prefix}_UNROLL"),
+        Param(f"{prefix}_UNROLL", 16, (1, 2, 4, 8, 16),
+              "keypoints per loop iteration in every stage, as vector lanes"),
+        Param(f"{prefix}_FIXED_POINT", 1, (0, 1), "frame cache in Q8.8 fixed point (1) or float (0)"),
+        Param(f"{prefix}_CU", 2, tuple(range(1, 9)),
+              "parallel pipelines (compute units), each taking a partition of the keypoints"),
+        Param(f"{prefix}_GATHER", 0, (0, 1), gather_doc),
+        Param(f"{prefix}_VARIANT", "dataflow", ("dataflow", "fused"), variant_doc, kind="host"),
+    ]
+
+
+def banks_multiple_of_unroll(prefix: str) -> Callable[[dict], str | None]:
+    """The rule ``{prefix}_BANKS % {prefix}_UNROLL == 0`` (every bank has one owning lane)."""
+    banks, unroll = f"{prefix}_BANKS", f"{prefix}_UNROLL"
+
+    def rule(v: dict) -> str | None:
+        if v[banks] % v[unroll]:
+            return f"{banks} ({v[banks]}) must be a multiple of {unroll} ({v[unroll]})"
+        return None
+
+    return rule
+
+
 def parse_overrides(items: Sequence[str], table: ParamTable, option: str = "--param") -> dict:
     """``NAME=VALUE`` strings from the command line (``option``, e.g. ``--param`` or
     ``--map-param``, which the error messages name) -> {NAME: checked value}.
@@ -133,10 +171,7 @@ def load_tuning(path: str | Path, table: ParamTable) -> dict:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"tuning file {path} does not exist")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ParamError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+    data = _read_json(path)
     if not isinstance(data, dict):
         raise ParamError(f"{path}: expected a JSON object")
     if data.get("format") != TUNING_FORMAT:
@@ -153,9 +188,29 @@ def load_tuning(path: str | Path, table: ParamTable) -> dict:
     return table.resolve(params, source=str(path))
 
 
-def tuning_files(table: ParamTable, folder: Path) -> list[tuple[Path, str]]:
-    """(file, device) of every tuning file for ``table``'s pipeline in ``folder``: files marked
-    ``"default": true`` first, then by name."""
+def _read_json(path: Path) -> Any:
+    """The JSON content of a tuning file; ParamError/InputError (naming it) when it cannot be
+    read, is not UTF-8 (e.g. UTF-16), is not JSON, or nests too deeply to parse."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"tuning file {path} cannot be read: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        hint = " (it looks like UTF-16)" if raw[:2] in (b"\xff\xfe", b"\xfe\xff") else ""
+        raise ParamError(f"{path}: not UTF-8 text{hint}: byte {exc.start} is 0x{raw[exc.start]:02x}") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ParamError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+    except RecursionError:
+        raise ParamError(f"{path}: not a tuning file: JSON nested too deeply") from None
+
+
+def tuning_entries(table: ParamTable, folder: Path) -> list[tuple[Path, dict]]:
+    """(file, parsed JSON) of every tuning file for ``table``'s pipeline in ``folder``: files
+    marked ``"default": true`` first, then by name."""
     out, first = [], []
     for f in sorted(Path(folder).glob("*.json")):
         try:
@@ -164,31 +219,73 @@ def tuning_files(table: ParamTable, folder: Path) -> list[tuple[Path, str]]:
             raise ParamError(f"{f}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
         if isinstance(data, dict) and data.get("format") == TUNING_FORMAT and \
                 data.get("pipeline") == table.pipeline:
-            (first if data.get("default") is True else out).append((f, str(data.get("device", ""))))
+            (first if data.get("default") is True else out).append((f, data))
     return first + out
 
 
-def find_tuning(table: ParamTable, folder: Path, device_name: str) -> Path | None:
+def tuning_files(table: ParamTable, folder: Path) -> list[tuple[Path, str]]:
+    """(file, device) of every tuning file for ``table``'s pipeline in ``folder``: files marked
+    ``"default": true`` first, then by name."""
+    return [(f, str(data.get("device", ""))) for f, data in tuning_entries(table, folder)]
+
+
+def _size_text(size) -> str | None:
+    if size is None:
+        return None
+    if isinstance(size, str):
+        return size.lower()
+    return f"{int(size[0])}x{int(size[1])}"
+
+
+def find_tuning(table: ParamTable, folder: Path, device_name: str,
+                fingerprint: Mapping[str, Any] | None = None, size=None) -> Path | None:
     """The tuning file in ``folder`` whose ``device`` is contained in ``device_name``
     (case-insensitive), e.g. "Portable Computing Language / basic" matches the basic PoCL driver.
-    Where several match, the most specific (longest ``device``) wins, so that a file measured on
-    one CPU ("... / pthread-AMD EPYC") beats the driver's general file ("... / pthread"); among
-    equally long ones, the order of :func:`tuning_files`."""
-    best, best_len = None, -1
-    for f, dev in tuning_files(table, folder):
-        if dev and dev.lower() in device_name.lower() and len(dev) > best_len:
-            best, best_len = f, len(dev)
+
+    A file may also carry a ``fingerprint`` (lsdflow.fingerprint: driver version, CPU vendor,
+    family, model, ...) and an ``image_size`` ("640x480"); it then applies only to a device whose
+    fingerprint has every field it names and to that input size (``size``: (width, height) or
+    "WxH"; unknown: such files do not apply). Files without them (the hand-written ones) match by
+    ``device`` alone, as before. Ranking: a fingerprint match first, then an image-size match,
+    then the most specific (longest) ``device``, so that a file measured on one CPU ("... /
+    pthread-AMD EPYC") beats the driver's general file ("... / pthread"); among equal ones, the
+    order of :func:`tuning_entries`."""
+    from .fingerprint import matches
+
+    want_size = _size_text(size)
+    best, best_rank = None, None
+    for f, data in tuning_entries(table, folder):
+        dev = str(data.get("device", ""))
+        if not dev or dev.lower() not in device_name.lower():
+            continue
+        fp = data.get("fingerprint")
+        if isinstance(fp, dict) and fp and not matches(fp, fingerprint):
+            continue
+        file_size = data.get("image_size")
+        if file_size is not None and str(file_size).lower() != want_size:
+            continue
+        rank = (bool(fp), file_size is not None, len(dev))
+        if best_rank is None or rank > best_rank:
+            best, best_rank = f, rank
     return best
 
 
 def save_tuning(path: str | Path, table: ParamTable, values: Mapping[str, Any], device: str,
-                measured: Mapping[str, float] | None = None) -> None:
+                measured: Mapping[str, Any] | None = None,
+                fingerprint: Mapping[str, Any] | None = None, size=None) -> None:
+    """Write a tuning file (module docstring); ``fingerprint`` / ``size`` key it to one kind of
+    device and one input size (:func:`find_tuning`)."""
     values = table.resolve(values, source="save_tuning")
-    write_json(path, {
+    data = {
         "format": TUNING_FORMAT,
         "version": TUNING_VERSION,
         "pipeline": table.pipeline,
         "device": device,
         "params": values,
         "measured": dict(measured or {}),
-    })
+    }
+    if fingerprint:
+        data["fingerprint"] = dict(fingerprint)
+    if size is not None:
+        data["image_size"] = _size_text(size)
+    write_json(path, data)

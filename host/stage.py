@@ -8,7 +8,7 @@ per frame.
 """
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Mapping
 
 import pyopencl as cl
 
@@ -42,6 +42,15 @@ class StageLauncher:
             except KeyError:
                 raise TypeError(f"{self.kernel_name} has no argument {name!r} (has {self.args})") from None
             self.kernel.set_arg(i, value)
+        return self
+
+    def bind(self, values: Mapping[str, Any]) -> "StageLauncher":
+        """Set the arguments this kernel has among ``values`` (a pipeline's named values, shared
+        by all its kernels); the others are left to the kernels that have them."""
+        for name, value in values.items():
+            i = self._index.get(name)
+            if i is not None:
+                self.kernel.set_arg(i, value)
         return self
 
     def enqueue(self, queue: cl.CommandQueue, compute_units: int = 1) -> cl.Event:

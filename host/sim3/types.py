@@ -7,10 +7,9 @@ The pipeline reuses the tracking elements ``track_point``, ``track_uv``, ``track
 """
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
 
+from ..reduction import ElementTypes, triu
 from ..tracking import types as tt
 
 FLAG_IN_BOUNDS = 1
@@ -27,11 +26,11 @@ _OWN_FIELDS = {
 }
 _FIELDS = {**{k: tt._FIELDS[k] for k in ("track_point", "track_uv", "track_warped",
                                           "track_sample")}, **_OWN_FIELDS}
-
-SIM3_ATTR = np.dtype(_FIELDS["sim3_attr"])
-SIM3_TARGET = np.dtype(_FIELDS["sim3_target"])
-SIM3_TERM = np.dtype(_FIELDS["sim3_term"])
-POINT_DTYPES = {name: np.dtype(fields) for name, fields in _FIELDS.items()}
+TYPES = ElementTypes(_FIELDS)
+POINT_DTYPES = TYPES.point
+SIM3_ATTR = POINT_DTYPES["sim3_attr"]
+SIM3_TARGET = POINT_DTYPES["sim3_target"]
+SIM3_TERM = POINT_DTYPES["sim3_term"]
 
 #: the kernel argument sim3_roll: the 2x2 roll block Q of the relative rotation, row-major
 SIM3_ROLL = np.dtype([(n, np.float32) for n in ("q00", "q01", "q10", "q11")])
@@ -39,39 +38,14 @@ SIM3_ROLL = np.dtype([(n, np.float32) for n in ("q00", "q01", "q10", "q11")])
 #: number of sums per compute unit in the result buffer (kernels/sim3/params.h SIM3_NSUM)
 NSUM = 42
 #: indices of the upper triangle of the 7x7 A in the order the kernel accumulates them
-TRIU = [(i, j) for i in range(7) for j in range(i, 7)]
+TRIU = triu(7)
 #: positions of the other sums in the result layout
 G0, ERR_P, ERR_D, USAGE, N_P, N_D, GOOD, BAD = 28, 35, 36, 37, 38, 39, 40, 41
 
 
-@lru_cache(maxsize=None)
-def block_dtypes(unroll: int) -> dict[str, np.dtype]:
-    """The channel element dtypes for ``unroll`` lanes: every field becomes an (unroll,) array."""
-    if unroll == 1:
-        return dict(POINT_DTYPES)
-    return {name: np.dtype([(f, t, (unroll,)) for f, t in fields])
-            for name, fields in _FIELDS.items()}
-
-
-def to_blocks(points: np.ndarray, name: str, unroll: int) -> np.ndarray:
-    """Per-point structured array of element ``name`` -> blocks of ``unroll`` (zero padded)."""
-    bdt = block_dtypes(unroll)[name]
-    nblk = -(-len(points) // unroll)
-    out = np.zeros(nblk, bdt)
-    for f in points.dtype.names:
-        lanes = np.zeros(nblk * unroll, points.dtype[f])
-        lanes[:len(points)] = points[f]
-        out[f] = lanes.reshape(nblk, unroll) if unroll > 1 else lanes
-    return out
-
-
-def from_blocks(blocks: np.ndarray, name: str, unroll: int) -> np.ndarray:
-    """Blocks of ``unroll`` lanes -> per-point structured array (all lanes, padding included)."""
-    pdt = POINT_DTYPES[name]
-    out = np.zeros(len(blocks) * unroll, pdt)
-    for f in pdt.names:
-        out[f] = np.asarray(blocks[f]).reshape(-1)
-    return out
+block_dtypes = TYPES.block_dtypes
+to_blocks = TYPES.to_blocks
+from_blocks = TYPES.from_blocks
 
 
 def roll_arg(Q: np.ndarray) -> np.void:
