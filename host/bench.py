@@ -138,6 +138,11 @@ def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict
     for f in frames:
         system.process(f)
     updates = [m for m in system.map_records if m.kind == "update"]
+    if not updates:
+        from .errors import InputError
+
+        raise InputError(f"{path}: {len(frames)} frame(s) gave no keyframe update to time; "
+                         "bench --what mapping needs at least 2 frames")
     single = _percentiles([m.ms for m in updates])
     repeats = int(getattr(args, "repeats", 1))
     per_update = replay_updates(rt, system.depth.pipe, capture.updates, repeats) \

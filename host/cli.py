@@ -47,13 +47,16 @@ def _add_sequence_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
     ap = argparse.ArgumentParser(prog="lsdflow", description=(
         "Semi-dense direct monocular SLAM (LSD-SLAM family) as OpenCL dataflow kernels."))
+    ap.add_argument("--version", action="version", version=f"lsdflow {__version__}")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("run", help="run on a camera sequence (TUM RGB-D, TUM mono, EuRoC, KITTI, image folder, video)")
     p.add_argument("sequence", type=Path, help="sequence folder (layout detected from its files) or video file")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--pose-source", choices=("track", "groundtruth"), default="track",
                    help="track: full monocular SLAM (default); groundtruth: map with the sequence's "
                         "ground-truth poses (metric map, isolates mapping from tracking)")
@@ -169,10 +172,9 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
     from .outputs import write_outputs
     from .progress import Progress
     from .system import build_system
+    from .io import check_output_dir
 
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out} exists and is not a folder")
+    check_output_dir(args.out)  # the raw text: Path("") would be the current folder
     depth_source = getattr(args, "depth_source", "mapping")
     pose_source = getattr(args, "pose_source", "track")
     if depth_source == "dataset" and pose_source != "track":
@@ -232,8 +234,8 @@ def cmd_demo(args) -> int:
     mode = "monocular SLAM" if args.depth_source == "mapping" else "tracking on dataset depth"
     print(f"lsdflow demo ({mode}): {s['frames']} frames, {s['keyframes']} keyframes, "
           f"{s['fps']:.1f} frames/s end to end, tracking median {s.get('track_ms_median', 0):.2f} ms/frame")
-    tr = ev.get("trajectory", ev if "ate_rmse" in ev else {})
-    if tr:
+    tr = ev.get("trajectory", {})
+    if "ate_rmse" in tr:
         print(f"ATE RMSE {tr['ate_rmse'] * 1000:.2f} mm ({tr.get('align', 'se3').upper()}-aligned, "
               f"{tr['n_gt_matched']} poses), RPE {tr['rpe_trans_rmse_per_s'] * 1000:.2f} mm/s, "
               f"{tr['rpe_rot_rmse_per_s']:.3f} deg/s")
@@ -270,6 +272,8 @@ def cmd_bench(args) -> int:
 
     if args.compare and args.what != "mapping":
         raise ParamError("--compare is for --what mapping")
+    if args.frames < 1:
+        raise ParamError(f"--frames must be at least 1, got {args.frames}")
 
     rt = default_runtime(args.device, args.what)
     if args.what == "tracking":
@@ -277,7 +281,9 @@ def cmd_bench(args) -> int:
     else:
         result = bench_mapping(args, rt, tracking_params(args, rt.name), mapping_params(args, rt.name))
     if args.json:
-        print(json.dumps(result))
+        from .io import dumps
+
+        print(dumps(result))
     else:
         compared = result.pop("compare", None)
         for k, v in result.items():
@@ -322,6 +328,35 @@ def cmd_model(args) -> int:
     return main_model(args)
 
 
+def run_summary_lines(result: dict) -> list[str]:
+    """The short summary ``lsdflow run`` ends with: frames tracked, keyframes, speed, and the
+    trajectory and depth errors where eval.json has them (else why not)."""
+    s = result["summary"]
+    ev = result.get("eval", {})
+    tracked = s["frames"] - s.get("lost_frames", 0)
+    lines = [f"{tracked}/{s['frames']} frames tracked, {s['keyframes']} keyframes, "
+             f"{s['fps']:.1f} frames/s end to end"
+             + (f", tracking median {s['track_ms_median']:.2f} ms/frame" if "track_ms_median" in s else "")]
+    tr = ev.get("trajectory", {})
+    if "ate_rmse" in tr:
+        lines.append(f"ATE RMSE {tr['ate_rmse'] * 1000:.2f} mm ({tr.get('align', 'se3').upper()}-aligned, "
+                     f"{tr['n_gt_matched']} poses)")
+    elif "missing" in tr:
+        lines.append(f"ATE: none ({tr['missing']})")
+    depth = ev.get("depth", {}).get("overall", {})
+    if depth.get("evaluated_pixels"):
+        lines.append(f"depth: {100 * depth['coverage_mean']:.0f} % of pixels estimated, relative "
+                     f"inverse-depth error median {100 * depth['rel_err_median']:.1f} %")
+    return lines
+
+
+def print_run_summary(result: dict, out) -> int:
+    for line in run_summary_lines(result):
+        print(line)
+    print(f"outputs in {out} (eval.json, stats.json)")
+    return 0
+
+
 def _one_line(message: str) -> str:
     """A message on one line: continuation lines (e.g. a device listing) joined with spaces."""
     return " ".join(part.strip() for part in message.splitlines() if part.strip())
@@ -329,7 +364,7 @@ def _one_line(message: str) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    handlers = {"run": lambda a: (cmd_run(a), 0)[1], "demo": cmd_demo, "synth": cmd_synth,
+    handlers = {"run": lambda a: print_run_summary(cmd_run(a), a.out), "demo": cmd_demo, "synth": cmd_synth,
                 "bench": cmd_bench, "devices": cmd_devices, "params": cmd_params,
                 "model": cmd_model}
     try:

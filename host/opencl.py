@@ -34,7 +34,7 @@ os.environ.setdefault("POCL_DEVICES", "pthread basic")
 
 import pyopencl as cl  # noqa: E402
 
-from .errors import DeviceError
+from .errors import DeviceError, InputError
 from .resources import kernel_dir as _kernel_dir
 
 
@@ -162,11 +162,31 @@ class Runtime:
         source = path.read_text()
         options = [f"-I{root}", "-w"] + [_format_define(k, v) for k, v in sorted(defines.items())]
         try:
-            prg = cl.Program(self.context, source).build(options=options)
+            if kernel_dir is None:
+                prg = cl.Program(self.context, source).build(options=options)
+            else:  # the compiler's own lines ("22 errors generated.") would precede the error
+                from .imageio import captured_stderr
+
+                with captured_stderr():
+                    prg = cl.Program(self.context, source).build(options=options)
         except cl.RuntimeError as exc:  # build failure: keep the compiler log, name the file
+            if kernel_dir is not None:  # a user's kernel tree (bench --compare): their error
+                raise InputError(f"kernel tree {root}: {_first_build_error(str(exc), path)}") from None
             raise RuntimeError(f"OpenCL build of {path} failed with {options}:\n{exc}") from exc
         self._programs[key] = prg
         return prg
+
+
+def _first_build_error(log: str, path: Path) -> str:
+    """``FILE:LINE:COL: error: MESSAGE`` of the first compiler error in a build log (else the
+    build failure of ``path``), for a one-line message."""
+    import re
+
+    m = (re.search(r"^\s*(\S+?:\d+:\d+): (?:fatal )?error: (.*)$", log, re.M)
+         or re.search(r"^\s*error: (\S+?:\d+:\d+): (.*)$", log, re.M))  # PoCL's form
+    if m is None:
+        return f"the OpenCL build of {path} failed"
+    return f"{m.group(1)}: error: {m.group(2).strip()}"
 
 
 def kernel_path(source_file: str) -> Path:

@@ -6,10 +6,15 @@ Every mode writes, all or nothing (staged, then moved into place):
   camera, derived from the keyframe store (with mapping depth in the first keyframe's arbitrary
   units unless the poses are metric);
 * ``stats.json``: the run's settings, a summary, one record per frame (and per mapping iteration);
-* ``eval.json``: with dataset depth the trajectory's accuracy against the ground truth (SE(3)
-  alignment; only when the sequence has one); with mapping depth ``depth`` (every finished
-  keyframe's inverse depth against its depth image, :func:`evaluate_keyframes`) and, with
-  tracked poses and ground truth, ``trajectory`` (Sim(3) alignment: the scale is arbitrary);
+* ``eval.json``: one layout in every mode, ``{"trajectory": T, "depth": D}``. ``T``: the
+  trajectory's accuracy against the ground truth (``ate_rmse``, ``ate_mean``, ``ate_median``,
+  ``ate_max``, ``rpe_*``, ``n_gt_matched``, ``ate_alignment``, ``align``: ``se3`` with dataset
+  depth, metric; ``sim3`` with mapping depth, whose scale is arbitrary, plus ``ate_scale``).
+  ``D`` (mapping depth): ``overall`` and per-keyframe ``keyframes`` figures of every finished
+  keyframe's inverse depth against its depth image (:func:`evaluate_keyframes`). Either is
+  ``{"missing": "<why>"}`` when its metric does not exist for the run (no ground truth, ground-truth
+  poses, dataset depth, a static camera that cannot be aligned, ...); a missing number inside
+  is ``null``, never NaN;
 * ``trajectory.png``, ``tracking_ms.png``;
 * with mapping depth also ``keyframes.txt`` and ``keyframes/`` (every finished keyframe's pose,
   inverse depth, variance), ``scan_heatmap.png`` and ``mapping_ms.png``.
@@ -84,23 +89,38 @@ def evaluate_keyframes(finished: list[Keyframe], metric: bool) -> dict:
     return {"overall": overall, "keyframes": per_kf}
 
 
+#: every name a run writes at the top of its output folder (any mode); a reused folder loses
+#: those of the previous run before this run's are moved in
+OUTPUT_NAMES = ("trajectory.txt", "stats.json", "eval.json", "keyframes.txt", "keyframes",
+                "scan_heatmap.png", "mapping_ms.png", "trajectory.png", "tracking_ms.png",
+                "depth_error.png", "graph.txt", "map.ply")
+
 #: poses an alignment needs at least, and the plot label of the aligned estimate
 _ALIGN = {"se3": (2, "estimate (SE3-aligned)"), "sim3": (3, "estimate (Sim3-aligned)")}
 
 
 def _evaluate_trajectory(sequence, stamps: np.ndarray, poses: np.ndarray, align: str):
-    """(eval dict or None, named curves for the plot) against the sequence's ground truth."""
+    """(eval dict, named curves for the plot) against the sequence's ground truth; the dict is
+    ``{"missing": why}`` when there is no ground truth or the estimate cannot be aligned to it
+    (too few matched poses, or a Sim(3) alignment of positions that all coincide: a static
+    camera, tracking lost from the first frame). The run's outputs are written all the same."""
+    from .errors import InputError
     from .evaluate import evaluate_trajectory, transform_trajectory
 
     named = {"estimate": poses[:, :3]}
     if not getattr(sequence, "has_groundtruth", False):
-        return None, named
+        return {"missing": "the sequence has no ground truth"}, named
     gt = sequence.groundtruth_for(stamps)
     ok = np.all(np.isfinite(gt), axis=1)
     need, label = _ALIGN[align]
     if np.count_nonzero(ok) < need:
-        return None, named
-    ev = evaluate_trajectory(stamps, poses, stamps[ok], gt[ok], align=align)
+        return {"missing": f"{np.count_nonzero(ok)} frame(s) have a ground-truth pose within "
+                           f"0.02 s; a {align.upper()} alignment needs {need}"}, named
+    try:
+        ev = evaluate_trajectory(stamps, poses, stamps[ok], gt[ok], align=align)
+    except InputError as exc:
+        return {"missing": f"the estimate cannot be {align.upper()}-aligned to the ground truth "
+                           f"({exc})"}, named
     ev["align"] = align
     A = np.array(ev["ate_alignment"])  # s R | t
     s = float(ev.get("ate_scale", 1.0)) if align == "sim3" else 1.0
@@ -130,10 +150,10 @@ def write_outputs(out_dir: str | Path, system, sequence, run_info: dict, wall_s:
     stats = {"run": run_info, "summary": summary, "frames": [r.as_json() for r in records]}
     if not maps:
         # tracking on dataset depth: metric poses, the trajectory is the evaluation
-        ev, named = _evaluate_trajectory(sequence, stamps, poses, "se3")
-        result = {"summary": summary}
-        if ev is not None:
-            result["eval"] = ev
+        tr, named = _evaluate_trajectory(sequence, stamps, poses, "se3")
+        ev = {"trajectory": tr,
+              "depth": {"missing": "--depth-source dataset: the depth is the dataset's, not estimated"}}
+        result = {"summary": summary, "eval": ev}
         track_title = "tracking time per frame (all LM iterations, levels 4..1)"
     else:
         updates = [m for m in system.map_records if m.kind == "update"]
@@ -145,18 +165,17 @@ def write_outputs(out_dir: str | Path, system, sequence, run_info: dict, wall_s:
             "scan_steps_mean": float(np.mean([m.stats["scan_steps_mean"] for m in updates])) if updates else 0.0,
         })
         finished = system.finished
-        ev = {"depth": evaluate_keyframes(finished, system.pose_source.metric)}
+        ev = {"trajectory": {"missing": "--pose-source groundtruth: the poses are the ground truth"},
+              "depth": evaluate_keyframes(finished, system.pose_source.metric)}
         named = {"estimate": poses[:, :3]}
         if not system.pose_source.metric:  # ground-truth poses need no trajectory evaluation
-            tr, named = _evaluate_trajectory(sequence, stamps, poses, "sim3")
-            if tr is not None:
-                ev["trajectory"] = tr
+            ev["trajectory"], named = _evaluate_trajectory(sequence, stamps, poses, "sim3")
         heat = system.depth.pipe.read_heat()
         stats["map_updates"] = [m.as_json() for m in system.map_records]
         result = {"summary": summary, "eval": ev}
         track_title = "tracking time per frame"
 
-    with staged_outputs(out_dir) as stage:
+    with staged_outputs(out_dir, replaces=OUTPUT_NAMES) as stage:
         write_tum_trajectory(stage / "trajectory.txt", stamps, poses)
         if maps:
             write_keyframe_list(stage / "keyframes.txt",
@@ -171,7 +190,6 @@ def write_outputs(out_dir: str | Path, system, sequence, run_info: dict, wall_s:
         plots.plot_trajectories(stage / "trajectory.png", named, "trajectory (top view)")
         plots.plot_series(stage / "tracking_ms.png", [r.index for r in records],
                           {"track_ms": [r.track_ms for r in records]}, track_title, "frame", "ms")
-        if ev is not None:
-            write_json(stage / "eval.json", ev)
+        write_json(stage / "eval.json", ev)
         write_json(stage / "stats.json", stats)
     return result

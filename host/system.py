@@ -68,6 +68,24 @@ class KeyframePolicy:
         keyframes (facts 4.7)."""
         return diverged or (n_keyframes > C.INITIALIZATION_PHASE_COUNT and not good)
 
+    @staticmethod
+    def blank(image: np.ndarray) -> bool:
+        """Beyond LSD-SLAM: a frame with almost no gradient (saturated white, black, a lens cap)
+        is a bad track in every phase, also during the initialisation phase when facts 4.7 only
+        counts divergence: tracking it would report a pose the image cannot support (a white
+        frame gave a 0.2 m false jump). Blank: fewer than MIN_GOODPERALL_PIXEL_ABSMIN (1 %) of the
+        pixels of the half-resolution image have a central-difference gradient above
+        MIN_USE_GRAD, not counting the edge of the undistortion's invalid border (grey 0 and its
+        neighbours). Real frames have tens of percent (fr1/xyz: 37 % or more); no normal
+        sequence is affected."""
+        g = np.asarray(image, np.float32)[::2, ::2]
+        v = g > 0
+        inner = v[1:-1, 1:-1] & v[1:-1, 2:] & v[1:-1, :-2] & v[2:, 1:-1] & v[:-2, 1:-1]
+        gx = np.abs(g[1:-1, 2:] - g[1:-1, :-2])
+        gy = np.abs(g[2:, 1:-1] - g[:-2, 1:-1])
+        textured = np.count_nonzero(inner & (np.maximum(gx, gy) > 2 * C.MIN_USE_GRAD))
+        return textured < C.MIN_GOODPERALL_PIXEL_ABSMIN * g.size
+
     def keyframe_due(self, score: float, mapped_updates: int, n_finished: int) -> bool:
         """Facts 9.2: after more than MIN_NUM_MAPPED mapping updates on the keyframe, a score
         above the threshold for ``n_finished`` earlier keyframes asks for a new keyframe."""
@@ -330,7 +348,7 @@ class SlamSystem:
 
         kf = self.keyframe
         est = self.pose_source.estimate(kf, pyramid, frame, self.motion_prior)
-        lost = self.policy.lost(est.diverged, est.good, len(store))
+        lost = self.policy.lost(est.diverged, est.good, len(store)) or self.policy.blank(frame.image)
         rec = FrameRecord(frame.index, frame.timestamp, kf.id, lost=lost, track_ms=est.ms,
                           pyramid_ms=pyr_ms, iterations=est.iterations, evaluations=est.evaluations,
                           good=est.good_count, bad=est.bad_count, n_in=est.n_in,

@@ -304,7 +304,7 @@ def test_run_on_a_synthetic_sequence_writes_all_outputs_with_small_ate(synth_seq
     assert len(lines) == 12 and all(len(ln.split()) == 8 for ln in lines)
     stats = json.loads((out / "stats.json").read_text())
     assert stats["summary"]["frames"] == 12 and stats["summary"]["lost_frames"] == 0
-    ev = json.loads((out / "eval.json").read_text())
+    ev = json.loads((out / "eval.json").read_text())["trajectory"]  # the one layout of every mode
     assert ev["n_gt_matched"] == 12
     assert ev["ate_rmse"] < SYNTH_ATE_RMSE_BOUND_M, f"ATE RMSE {ev['ate_rmse'] * 1e3:.2f} mm"
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no staging leftovers

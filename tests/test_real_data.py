@@ -83,14 +83,14 @@ def test_stats_hold_per_frame_records_and_totals(run_dir):
 
 
 def test_ate_is_within_the_measured_bound(run_dir):
-    ev = json.loads((run_dir / "eval.json").read_text())
+    ev = json.loads((run_dir / "eval.json").read_text())["trajectory"]
     assert ev["n_est"] == N_FRAMES and ev["n_gt_matched"] == N_FRAMES
     assert ev["align"] == "se3" and ev["ate_scale"] == 1.0
     assert 0 < ev["ate_rmse"] < ATE_RMSE_BOUND_M, f"ATE RMSE {ev['ate_rmse'] * 1e3:.2f} mm"
 
 
 def test_eval_has_the_rpe_keys(run_dir):
-    ev = json.loads((run_dir / "eval.json").read_text())
+    ev = json.loads((run_dir / "eval.json").read_text())["trajectory"]
     for key in ("rpe_delta_s", "rpe_delta_frames", "rpe_delta_frames_used", "rpe_n_pairs",
                 "rpe_trans_rmse", "rpe_trans_mean", "rpe_trans_median", "rpe_rot_rmse",
                 "rpe_rot_mean", "rpe_rot_median", "rpe_trans_rmse_per_s", "rpe_rot_rmse_per_s"):

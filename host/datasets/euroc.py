@@ -37,6 +37,7 @@ from lsdflow.camera import Camera, Undistorter, load_calibration, preset
 from lsdflow.datasets.folder import ImageSequence, check_increasing
 from lsdflow.datasets.groundtruth_files import GroundTruth, _nanoseconds
 from lsdflow.errors import CalibrationError, InputError
+from lsdflow.imageio import read_image
 
 #: The largest difference of T_BS's rotation block from an orthonormal matrix accepted.
 T_BS_TOL = 1e-3
@@ -330,7 +331,7 @@ class EurocSequence(ImageSequence):
 
     def _read_raw(self, i: int) -> np.ndarray:
         p = self._images[i]
-        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) if p.is_file() else None
+        img = read_image(p, cv2.IMREAD_GRAYSCALE, f"image {p} (frame {i})") if p.is_file() else None
         if img is None:
             raise InputError(f"image {p} (frame {i}) is missing or unreadable")
         return img

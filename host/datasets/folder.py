@@ -37,6 +37,7 @@ from lsdflow.datasets.groundtruth_files import GroundTruth
 from lsdflow.datasets.photometric import PhotometricCalibration
 from lsdflow.datasets.tum import resolve_calibration
 from lsdflow.errors import InputError
+from lsdflow.imageio import read_image
 
 #: File name endings of the images a folder reader lists (case-insensitive).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".pgm", ".ppm", ".bmp", ".tif", ".tiff")
@@ -309,7 +310,7 @@ class ImageFolderSequence(ImageSequence):
 
     def _read_raw(self, i: int) -> np.ndarray:
         p = self._images[i]
-        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) if p.is_file() else None
+        img = read_image(p, cv2.IMREAD_GRAYSCALE, f"image {p} (frame {i})") if p.is_file() else None
         if img is None:
             raise InputError(f"image {p} (frame {i}) is missing or unreadable")
         return img

@@ -29,6 +29,7 @@ import numpy as np
 from lsdflow.camera import Camera, Undistorter, load_calibration, preset
 from lsdflow.datasets.folder import ImageSequence, list_images, read_times
 from lsdflow.errors import CalibrationError, InputError
+from lsdflow.imageio import read_image
 
 #: The image folders of a KITTI sequence this reader can use, and their projection matrices.
 IMAGE_FOLDERS = {"image_0": "P0", "image_2": "P2"}
@@ -143,7 +144,7 @@ class KittiSequence(ImageSequence):
 
     def _read_raw(self, i: int) -> np.ndarray:
         p = self._images[i]
-        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) if p.is_file() else None
+        img = read_image(p, cv2.IMREAD_GRAYSCALE, f"image {p} (frame {i})") if p.is_file() else None
         if img is None:
             raise InputError(f"image {p} (frame {i}) is missing or unreadable")
         return img

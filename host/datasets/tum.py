@@ -37,6 +37,7 @@ from lsdflow.camera import (
 from lsdflow.datasets.associate import MAX_DT, partners
 from lsdflow.datasets.frame import Frame, make_frame
 from lsdflow.errors import CalibrationError, InputError
+from lsdflow.imageio import read_image
 
 #: Maximum colour/depth time difference for association (seconds), as TUM's associate.py.
 DEPTH_MAX_DT = MAX_DT
@@ -173,10 +174,13 @@ class TumRgbdSequence:
         depth_raw = None
         depth_path = self._depth[i]
         if depth_path is not None:
-            depth_raw = (cv2.imread(str(depth_path), cv2.IMREAD_UNCHANGED)
+            depth_raw = (read_image(depth_path, cv2.IMREAD_UNCHANGED, f"depth image {depth_path}")
                          if depth_path.is_file() else None)
             if depth_raw is None:
                 raise InputError(f"depth image {depth_path} is missing or unreadable")
+            if depth_raw.dtype != np.uint16:
+                raise InputError(f"depth image {depth_path}: {depth_raw.dtype} pixels; TUM depth "
+                                 f"images are 16-bit PNGs (depth in metres x {self.depth_scale:g})")
         return make_frame(
             i,
             float(self._stamps[i]),
@@ -194,7 +198,7 @@ class TumRgbdSequence:
     def _read_grey(self, i: int) -> np.ndarray:
         p = self._rgb[i]
         # test first: cv2.imread of a missing file also prints a warning of its own on stderr
-        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) if p.is_file() else None
+        img = read_image(p, cv2.IMREAD_GRAYSCALE, f"image {p} (rgb.txt entry {i + 1})") if p.is_file() else None
         if img is None:
             raise InputError(f"image {p} (rgb.txt entry {i + 1}) is missing or unreadable")
         return img
@@ -241,6 +245,11 @@ class TumRgbdSequence:
                 raise InputError(
                     f"{self._gt_file} line {numbers[bad]}: non-numeric pose {' '.join(rows[bad])!r}"
                 ) from None
+            bad = np.flatnonzero(~np.all(np.isfinite(poses), axis=1)
+                                 | ~(np.linalg.norm(poses[:, 3:7], axis=1) > 1e-6))
+            if len(bad):
+                raise InputError(f"{self._gt_file} line {numbers[bad[0]]}: a non-finite value or a "
+                                 "quaternion of zero length (no rotation)")
             order = np.argsort(stamps, kind="stable")
             self._gt = (stamps[order], poses[order])
         return self._gt[0].copy(), self._gt[1].copy()

@@ -34,6 +34,7 @@ from lsdflow.datasets.folder import IMAGE_SUFFIXES, ImageSequence, check_increas
 from lsdflow.datasets.photometric import PhotometricCalibration
 from lsdflow.datasets.tum import resolve_calibration
 from lsdflow.errors import InputError
+from lsdflow.imageio import decode_image
 
 
 def is_tum_mono(folder: Path) -> bool:
@@ -170,7 +171,7 @@ class TumMonoSequence(ImageSequence):
             else:
                 data = np.fromfile(self._source / self._entries[i], dtype=np.uint8)
             if data.size:
-                img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE)
+                img = decode_image(data.tobytes(), cv2.IMREAD_GRAYSCALE, f"image {name} (frame {i})")
         except (OSError, zipfile.BadZipFile, KeyError) as e:
             raise InputError(f"image {name} (frame {i}) cannot be read: {e}") from None
         if img is None:

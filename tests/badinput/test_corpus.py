@@ -1,0 +1,316 @@
+"""The bad-input corpus of issue 10: every case found by the reliability pass, one test each.
+
+Each case builds its bad input in ``tmp_path`` and runs the command line in-process
+(:func:`lsdflow.cli.main`). A user error must end with exit status 2 and exactly one stderr line
+``lsdflow: error: ...`` naming the file or field, no traceback, no decoder noise (output is
+captured at the file-descriptor level, ``capfd``) and nothing left in ``--out`` (no staging
+folder either). A finished run whose evaluation cannot be computed exits 0 with its outputs and
+says in eval.json why the metric is missing.
+
+Sequences are rendered small (160x128, 3 frames) so that the whole corpus stays quick.
+"""
+from __future__ import annotations
+
+import errno
+import json
+import os
+import shutil
+import stat
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from lsdflow.cli import main
+from lsdflow.io import dumps, remove_stale_stages, write_json
+from lsdflow.synth import render_sequence
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory) -> Path:
+    """3 rendered frames at 160x128 (TUM RGB-D layout with depth, ground truth, camera.txt)."""
+    return render_sequence(tmp_path_factory.mktemp("bad") / "small", frames=3, width=160, height=128)
+
+
+@pytest.fixture(scope="module")
+def static(tmp_path_factory) -> Path:
+    """3 frames of a static camera: the trajectory cannot be Sim(3)-aligned."""
+    return render_sequence(tmp_path_factory.mktemp("bad") / "static", frames=3, motion="static",
+                           width=160, height=128)
+
+
+def copy_seq(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    return dst
+
+
+def run(seq, out, *extra: str) -> int:
+    return main(["run", str(seq), "--out", str(out), "--quiet", *extra])
+
+
+def assert_clean_error(rc: int, capfd, out: Path | None, *needles: str) -> str:
+    """Exit 2, one ``lsdflow: error:`` line holding every needle, no traceback, no outputs."""
+    cap = capfd.readouterr()
+    assert rc == 2, f"exit status {rc}, stderr {cap.err!r}"
+    assert "Traceback" not in cap.err + cap.out
+    lines = [ln for ln in cap.err.splitlines() if ln.strip()]
+    assert len(lines) == 1, f"expected one error line, got {lines!r}"
+    assert lines[0].startswith("lsdflow: error: "), lines[0]
+    for n in needles:
+        assert n in lines[0], f"{n!r} not in {lines[0]!r}"
+    if out is not None and out.exists():
+        left = [p.name for p in out.iterdir()]
+        assert not left, f"--out holds {left}"
+    return lines[0]
+
+
+def output_names(out: Path) -> list[str]:
+    return sorted(p.name for p in out.iterdir())
+
+
+# ------------------------------------------------------------ finished runs that cannot align ----
+def test_static_camera_run_exits_0_and_eval_says_why_the_ate_is_missing(static, tmp_path, capfd):
+    out = tmp_path / "out"
+    assert run(static, out) == 0
+    cap = capfd.readouterr()
+    assert "Traceback" not in cap.err
+    assert {"trajectory.txt", "stats.json", "eval.json", "keyframes.txt"} <= set(output_names(out))
+    ev = json.loads((out / "eval.json").read_text())
+    assert set(ev) == {"trajectory", "depth"}
+    assert "coincide" in ev["trajectory"]["missing"]
+    assert ev["depth"]["overall"]["keyframes"] >= 1
+    assert "ATE: none" in cap.out  # the terminal summary says so too
+
+
+def test_run_without_groundtruth_writes_eval_json_saying_so(small, tmp_path):
+    seq, out = copy_seq(small, tmp_path / "s"), tmp_path / "out"
+    (seq / "groundtruth.txt").unlink()
+    assert run(seq, out, "--depth-source", "dataset") == 0
+    ev = json.loads((out / "eval.json").read_text())
+    assert ev["trajectory"] == {"missing": "the sequence has no ground truth"}
+    assert "dataset" in ev["depth"]["missing"]
+
+
+# ------------------------------------------------------------------------------------ --out ----
+def test_empty_out_is_refused(small, tmp_path, capfd, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert_clean_error(run(small, ""), capfd, None, "--out is empty")
+    assert os.listdir(tmp_path) == []
+
+
+def test_out_under_proc_is_refused(small, capfd):
+    assert_clean_error(run(small, "/proc/lsdflow-out"), capfd, None, "--out /proc/lsdflow-out")
+
+
+def test_out_name_too_long(small, tmp_path, capfd):
+    out = tmp_path / ("x" * 300)
+    assert_clean_error(run(small, out), capfd, None, "--out", "file name too long")
+    assert os.listdir(tmp_path) == []
+
+
+def test_out_below_a_file(small, tmp_path, capfd):
+    (tmp_path / "f").write_text("a file\n")
+    assert_clean_error(run(small, tmp_path / "f" / "out"), capfd, None, "--out", "cannot write")
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root may write into read-only folders")
+def test_out_in_a_read_only_folder(small, tmp_path, capfd):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        assert_clean_error(run(small, ro / "out"), capfd, None, "--out", "Permission denied")
+    finally:
+        ro.chmod(0o755)
+
+
+@pytest.mark.parametrize("err", [errno.EACCES, errno.EROFS, errno.EPERM])
+def test_out_not_permitted_or_read_only(small, tmp_path, capfd, monkeypatch, err):
+    """The same refusal where the file system says no (simulated: the tests may run as root)."""
+    import tempfile
+
+    def refuse(*a, **k):
+        raise OSError(err, os.strerror(err))
+
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)
+    out = tmp_path / "out"
+    assert_clean_error(run(small, out), capfd, out, f"--out {out}", os.strerror(err))
+    assert not out.exists()
+
+
+def test_reused_out_keeps_no_file_of_the_previous_run(small, tmp_path):
+    out = tmp_path / "out"
+    (out / "keyframes").mkdir(parents=True)
+    (out / "keyframes" / "99_idepth.npy").write_bytes(b"a keyframe of an earlier, longer run")
+    (out / "scan_heatmap.png").write_bytes(b"of a mapping run")
+    (out / "notes.txt").write_text("the user's own file\n")
+    assert run(small, out, "--depth-source", "dataset") == 0
+    names = output_names(out)
+    assert "keyframes" not in names and "scan_heatmap.png" not in names  # not this mode's
+    assert "notes.txt" in names                                         # not an output name
+
+
+def test_stale_staging_folder_of_a_killed_run_is_removed(small, tmp_path):
+    out = tmp_path / "out"
+    dead = out / ".lsdflow-outputs.999999999.abc.tmp"   # no such process
+    (dead / "keyframes").mkdir(parents=True)
+    (dead / "trajectory.txt").write_text("half\n")
+    live = out / f".lsdflow-outputs.{os.getpid()}.x.tmp"   # a live writer's: kept
+    live.mkdir()
+    assert remove_stale_stages(out) == [dead]
+    live.rmdir()
+    dead.mkdir()
+    assert run(small, out, "--depth-source", "dataset") == 0
+    assert not [n for n in output_names(out) if n.startswith(".")]
+
+
+def test_output_files_honour_the_umask(small, tmp_path):
+    out = tmp_path / "out"
+    old = os.umask(0o027)
+    try:
+        assert run(small, out, "--depth-source", "dataset") == 0
+    finally:
+        os.umask(old)
+    for p in out.iterdir():
+        assert stat.S_IMODE(p.stat().st_mode) == 0o640, p
+
+
+# ------------------------------------------------------------------------- parameters, tuning ----
+@pytest.mark.parametrize("option,item", [("--param", "TRACK_CU=--1"), ("--param", "TRACK_UNROLL=²"),
+                                         ("--map-param", "MAP_CU=--2"), ("--param", "TRACK_CU=1.5")])
+def test_malformed_parameter_value(small, tmp_path, capfd, option, item):
+    out = tmp_path / "out"
+    name, value = item.split("=")
+    assert_clean_error(run(small, out, option, item), capfd, out, option, name, repr(value))
+
+
+def _tuning(tmp_path, data: bytes) -> Path:
+    p = tmp_path / "tuning.json"
+    p.write_bytes(data)
+    return p
+
+
+GOOD_TUNING = json.dumps({"format": "lsdflow-tuning", "version": 1, "pipeline": "tracking",
+                          "params": {"TRACK_CU": 1}})
+
+
+@pytest.mark.parametrize("case,data,needle", [
+    ("utf16", GOOD_TUNING.encode("utf-16"), "UTF-16"),
+    ("latin1", GOOD_TUNING.replace("}}", "}, \"note\": \"caf\u00e9\"}").encode("latin-1"),
+     "not UTF-8"),
+    ("nested", b"[" * 100_000 + b"]" * 100_000, "nested too deeply"),
+])
+def test_tuning_file_that_cannot_be_parsed(small, tmp_path, capfd, case, data, needle):
+    out = tmp_path / "out"
+    p = _tuning(tmp_path, data)
+    assert_clean_error(run(small, out, "--tuning", str(p)), capfd, out, str(p), needle)
+
+
+def test_tuning_file_that_cannot_be_read(small, tmp_path, capfd, monkeypatch):
+    p = _tuning(tmp_path, GOOD_TUNING.encode())
+    real = Path.read_bytes
+
+    def denied(self):
+        if self == p:
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(self))
+        return real(self)
+
+    monkeypatch.setattr(Path, "read_bytes", denied)
+    out = tmp_path / "out"
+    assert_clean_error(run(small, out, "--tuning", str(p)), capfd, out, str(p), "Permission denied")
+
+
+# ------------------------------------------------------------------------------ ground truth ----
+def _zero_quaternion(seq: Path) -> int:
+    lines = (seq / "groundtruth.txt").read_text().splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.strip() and not ln.startswith("#"))
+    parts = lines[k].split()
+    lines[k] = " ".join(parts[:4] + ["0", "0", "0", "0"])
+    (seq / "groundtruth.txt").write_text("\n".join(lines) + "\n")
+    return k + 1
+
+
+@pytest.mark.parametrize("extra", [(), ("--pose-source", "groundtruth"), ("--depth-source", "dataset")])
+def test_groundtruth_with_a_zero_length_quaternion(small, tmp_path, capfd, extra):
+    seq, out = copy_seq(small, tmp_path / "s"), tmp_path / "out"
+    line = _zero_quaternion(seq)
+    assert_clean_error(run(seq, out, *extra), capfd, out, str(seq / "groundtruth.txt"),
+                       f"line {line}", "zero length")
+
+
+def test_json_outputs_never_hold_bare_nan(tmp_path):
+    data = {"a": float("nan"), "b": [1.0, float("inf"), np.float32("nan")], "c": np.array([np.nan, 2.0]),
+            "d": {"e": -np.inf, "f": 3}}
+    text = dumps(data)
+    assert "NaN" not in text and "Infinity" not in text
+    assert json.loads(text) == {"a": None, "b": [1.0, None, None], "c": [None, 2.0],
+                                "d": {"e": None, "f": 3}}
+    write_json(tmp_path / "x.json", data)
+    json.loads((tmp_path / "x.json").read_text(), parse_constant=lambda c: pytest.fail(c))
+
+
+# ------------------------------------------------------------------------------------ images ----
+def test_eight_bit_depth_png_is_refused(small, tmp_path, capfd):
+    seq, out = copy_seq(small, tmp_path / "s"), tmp_path / "out"
+    first = sorted((seq / "depth").glob("*.png"))[0]
+    d = cv2.imread(str(first), cv2.IMREAD_UNCHANGED)
+    cv2.imwrite(str(first), (d // 256).astype(np.uint8))
+    assert_clean_error(run(seq, out, "--depth-source", "dataset"), capfd, out, str(first),
+                       "16-bit")
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip"])
+def test_corrupt_png_gives_one_line_and_no_decoder_noise(small, tmp_path, capfd, damage):
+    seq, out = copy_seq(small, tmp_path / "s"), tmp_path / "out"
+    last = sorted((seq / "rgb").glob("*.png"))[-1]
+    data = bytearray(last.read_bytes())
+    if damage == "truncate":
+        data = data[:len(data) // 2]
+    else:
+        data[len(data) // 2] ^= 0xFF   # inside the image data: a bad checksum
+    last.write_bytes(bytes(data))
+    line = assert_clean_error(run(seq, out, "--depth-source", "dataset"), capfd, out, str(last),
+                              "corrupt")
+    assert "libpng" not in line or line.index("libpng") > line.index("corrupt")
+
+
+def test_saturated_frames_are_lost_not_tracked(tum_xyz, tmp_path):
+    """Three white (saturated) frames in fr1/xyz: no gradient, so no track. Before the fix the
+    first was tracked as not lost (the initialisation phase counts only divergence), with a
+    false jump. The normal frames before them are tracked as before."""
+    seq, out = copy_seq(tum_xyz, tmp_path / "s"), tmp_path / "out"
+    rgb = [ln.split()[1] for ln in (seq / "rgb.txt").read_text().splitlines()
+           if ln.strip() and not ln.startswith("#")]
+    for name in rgb[6:9]:
+        cv2.imwrite(str(seq / name), np.full((480, 640, 3), 255, np.uint8))
+    assert run(seq, out, "--camera", "tum1", "--depth-source", "dataset", "--max-frames", "9") == 0
+    frames = json.loads((out / "stats.json").read_text())["frames"]
+    assert [f["lost"] for f in frames] == [False] * 6 + [True] * 3
+
+
+# ------------------------------------------------------------------------------------- bench ----
+def test_bench_frames_0(small, capfd):
+    assert_clean_error(main(["bench", "--what", "tracking", str(small), "--frames", "0"]), capfd,
+                       None, "--frames", "at least 1")
+
+
+def test_bench_mapping_on_a_one_frame_sequence(small, tmp_path, capfd):
+    seq = copy_seq(small, tmp_path / "s")
+    lines = (seq / "rgb.txt").read_text().splitlines()
+    data = [ln for ln in lines if ln.strip() and not ln.startswith("#")]
+    (seq / "rgb.txt").write_text("\n".join(data[:1]) + "\n")
+    assert_clean_error(main(["bench", "--what", "mapping", str(seq), "--frames", "3",
+                             "--repeats", "1"]), capfd, None, str(seq), "no keyframe update")
+
+
+def test_bench_compare_kernel_tree_that_does_not_build(small, tmp_path, capfd):
+    from lsdflow.resources import kernel_dir
+
+    tree = tmp_path / "kernels"
+    shutil.copytree(kernel_dir(), tree)
+    broken = tree / "mapping" / "common.h"
+    broken.write_text(broken.read_text() + "\nthis is not C;\n")
+    rc = main(["bench", "--what", "mapping", str(small), "--frames", "2", "--repeats", "1",
+               "--reference-frames", "0", "--compare", "base=", "--compare", f"broken=@{tree}"])
+    assert_clean_error(rc, capfd, None, f"kernel tree {tree}", str(broken), "error:")
