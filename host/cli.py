@@ -106,6 +106,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sequence_args(p)
     _add_device_args(p)
 
+    from .evalbatch import add_parser as _add_eval
+    from .tune import add_parser as _add_tune
+
+    _add_tune(sub)
+    _add_eval(sub, _add_sequence_args, _add_device_args)
+
     sub.add_parser("devices", help="list OpenCL devices")
     p = sub.add_parser("params", help="print the tunable parameters")
     p.add_argument("--what", choices=("tracking", "mapping", "sim3"), default="tracking")
@@ -127,35 +133,39 @@ def _at_least_one(text: str) -> int:
     return value
 
 
-def _resolve_params(table, tuning, overrides, device_name: str, option: str = "--param") -> dict:
+def _resolve_params(table, tuning, overrides, device_name: str, option: str = "--param",
+                    rt=None, size=None, used: dict | None = None) -> dict:
     """Table defaults <- tuning file <- NAME=VALUE overrides.
 
     The tuning file is ``tuning`` if given, else the project file in tuning/ for this table's
-    pipeline whose device matches the device in use (none: the table defaults)."""
-    from .params import find_tuning, load_tuning, parse_overrides
+    pipeline whose device matches the device in use (none: the table defaults); with ``rt`` and
+    ``size`` ((width, height)) files keyed by a device fingerprint and an image size (written by
+    ``lsdflow tune``) take part too. ``used[pipeline]`` is set to the file used (or None)."""
+    from .params import resolve_params
     from .resources import tuning_dir
 
-    values = table.defaults()
-    if tuning is None:
-        tuning = find_tuning(table, tuning_dir(), device_name)
-    if tuning is not None:
-        values = load_tuning(tuning, table)
-    values.update(parse_overrides(overrides, table, option))
-    return table.resolve(values, source="parameters")
+    fp = None
+    if rt is not None:
+        from .fingerprint import device_fingerprint
+
+        fp = device_fingerprint(rt.device)
+    return resolve_params(table, tuning, overrides, device_name, option, fp, size, tuning_dir(),
+                          used)
 
 
-def tracking_params(args, device_name: str) -> dict:
+def tracking_params(args, device_name: str, **where) -> dict:
+    """``where``: ``rt``, ``size``, ``used`` of :func:`_resolve_params`."""
     from .tracking.params import TRACKING_PARAMS
 
     return _resolve_params(TRACKING_PARAMS, getattr(args, "tuning", None), getattr(args, "param", []),
-                           device_name)
+                           device_name, **where)
 
 
-def mapping_params(args, device_name: str) -> dict:
+def mapping_params(args, device_name: str, **where) -> dict:
     from .mapping.params import MAPPING_PARAMS
 
     return _resolve_params(MAPPING_PARAMS, getattr(args, "map_tuning", None),
-                           getattr(args, "map_param", []), device_name, "--map-param")
+                           getattr(args, "map_param", []), device_name, "--map-param", **where)
 
 
 def _open(args):
@@ -192,7 +202,8 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
                              "(groundtruth.txt, the layout's own, or --groundtruth FILE)")
         gt = groundtruth_matrices(seq, seq.groundtruth_source)
     rt = default_runtime(args.device, "tracking" if depth_source == "dataset" else "mapping")
-    tparams = tracking_params(args, rt.name)
+    size = (seq.camera.width, seq.camera.height)
+    tparams = tracking_params(args, rt.name, rt=rt, size=size)
     quiet = args.quiet if quiet is None else quiet
     cam = {k: getattr(seq.camera, k) for k in ("width", "height", "fx", "fy", "cx", "cy")}
     info = {"sequence": str(getattr(args, "sequence", "")), "device": rt.name,
@@ -200,7 +211,7 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
             "camera": cam}
     mparams = None
     if depth_source == "mapping":
-        mparams = mapping_params(args, rt.name)
+        mparams = mapping_params(args, rt.name, rt=rt, size=size)
         info["mapping_params"] = mparams
         info["seed"] = getattr(args, "seed", 0)
     system = build_system(rt, seq.camera, pose_source, depth_source, tracking_params=tparams,
@@ -265,6 +276,14 @@ def cmd_synth(args) -> int:
     return 0
 
 
+def _bench_size(args) -> tuple[int, int]:
+    """The input size of a bench run (for the tuning files keyed by image size)."""
+    if args.sequence is None:
+        return (640, 480)  # the rendered default sequence (bench.default_bench_sequence)
+    seq = _open(args)
+    return (seq.camera.width, seq.camera.height)
+
+
 def cmd_bench(args) -> int:
     from .bench import bench_mapping, bench_tracking
     from .errors import ParamError
@@ -276,10 +295,15 @@ def cmd_bench(args) -> int:
         raise ParamError(f"--frames must be at least 1, got {args.frames}")
 
     rt = default_runtime(args.device, args.what)
+    used: dict = {}
+    where = {"rt": rt, "size": _bench_size(args), "used": used}
     if args.what == "tracking":
-        result = bench_tracking(args, rt, tracking_params(args, rt.name))
+        result = bench_tracking(args, rt, tracking_params(args, rt.name, **where))
     else:
-        result = bench_mapping(args, rt, tracking_params(args, rt.name), mapping_params(args, rt.name))
+        result = bench_mapping(args, rt, tracking_params(args, rt.name, **where),
+                               mapping_params(args, rt.name, **where))
+    result["tuning_file"] = used.get(args.what)  # the file the measured core's parameters came from
+    result["tuning_files"] = used
     if args.json:
         from .io import dumps
 
@@ -357,6 +381,18 @@ def print_run_summary(result: dict, out) -> int:
     return 0
 
 
+def _tune(args) -> int:
+    from .tune import cmd_tune
+
+    return cmd_tune(args)
+
+
+def _eval(args) -> int:
+    from .evalbatch import cmd_eval
+
+    return cmd_eval(args, cmd_run)
+
+
 def _one_line(message: str) -> str:
     """A message on one line: continuation lines (e.g. a device listing) joined with spaces."""
     return " ".join(part.strip() for part in message.splitlines() if part.strip())
@@ -366,7 +402,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     handlers = {"run": lambda a: print_run_summary(cmd_run(a), a.out), "demo": cmd_demo, "synth": cmd_synth,
                 "bench": cmd_bench, "devices": cmd_devices, "params": cmd_params,
-                "model": cmd_model}
+                "model": cmd_model, "tune": _tune, "eval": _eval}
     try:
         return handlers[args.command](args)
     except LsdflowError as exc:

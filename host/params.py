@@ -270,6 +270,29 @@ def find_tuning(table: ParamTable, folder: Path, device_name: str,
     return best
 
 
+def resolve_params(table: ParamTable, tuning, overrides: Sequence[str], device_name: str,
+                   option: str = "--param", fingerprint: Mapping[str, Any] | None = None,
+                   size=None, folder: Path | None = None, used: dict | None = None) -> dict:
+    """Table defaults <- tuning file <- ``NAME=VALUE`` overrides (what ``run``/``bench`` use).
+
+    The tuning file is ``tuning`` if given, else :func:`find_tuning` in ``folder`` (default: the
+    package's tuning/) for ``device_name``, ``fingerprint`` and ``size``; none: the defaults.
+    ``used[pipeline]`` is set to the file used (or None)."""
+    values = table.defaults()
+    if tuning is None:
+        if folder is None:
+            from .resources import tuning_dir
+
+            folder = tuning_dir()
+        tuning = find_tuning(table, folder, device_name, fingerprint, size)
+    if tuning is not None:
+        values = load_tuning(tuning, table)
+    if used is not None:
+        used[table.pipeline] = str(tuning) if tuning is not None else None
+    values.update(parse_overrides(overrides, table, option))
+    return table.resolve(values, source="parameters")
+
+
 def save_tuning(path: str | Path, table: ParamTable, values: Mapping[str, Any], device: str,
                 measured: Mapping[str, Any] | None = None,
                 fingerprint: Mapping[str, Any] | None = None, size=None) -> None:
