@@ -67,6 +67,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sequence_args(p)
     _add_device_args(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--realtime", action="store_true",
+                   help="real-time mode: frames paced at the sequence's rate, late frames dropped "
+                        "or not mapped, the back end in its own thread (default: deterministic "
+                        "lock-step, tracking waits for mapping)")
+    p.add_argument("--no-backend", action="store_true",
+                   help="visual odometry only: no pose graph, loop closure or relocalisation")
 
     p = sub.add_parser("demo", help="render a small synthetic sequence and run monocular SLAM on it")
     p.add_argument("--out", type=Path, default=Path("lsdflow-demo"), metavar="DIR",
@@ -212,18 +218,28 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
     mparams = None
     if depth_source == "mapping":
         mparams = mapping_params(args, rt.name, rt=rt, size=size)
+        from .mapping.params import fit_to_camera
+
+        mparams = fit_to_camera(mparams, seq.camera.width, getattr(args, "map_param", []))
         info["mapping_params"] = mparams
         info["seed"] = getattr(args, "seed", 0)
+    from .threads import run_lockstep, run_realtime
+
+    realtime = bool(getattr(args, "realtime", False))
+    backend = not getattr(args, "no_backend", False)
+    info.update(mode="realtime" if realtime else "lockstep", backend=backend)
     system = build_system(rt, seq.camera, pose_source, depth_source, tracking_params=tparams,
-                          mapping_params=mparams, groundtruth=gt, seed=getattr(args, "seed", 0))
+                          mapping_params=mparams, groundtruth=gt, seed=getattr(args, "seed", 0),
+                          backend=backend, threaded=realtime)
     bar = Progress(len(seq), "slam" if depth_source == "mapping" else "tracking", enabled=not quiet)
-    t0 = time.perf_counter()
-    for i in range(len(seq)):
-        rec = system.process(seq[i])
-        bar.update(i + 1, f"kf {rec.keyframe_id} {rec.track_ms:5.1f} ms" + (" LOST" if rec.lost else ""))
+
+    def progress(n, rec):
+        bar.update(n, f"kf {rec.keyframe_id} {rec.track_ms:5.1f} ms" + (" LOST" if rec.lost else ""))
+
+    timing = (run_realtime if realtime else run_lockstep)(system, seq, progress=progress)
     bar.close()
-    system.close()
-    return write_outputs(args.out, system, seq, info, time.perf_counter() - t0)
+    info["run_timing"] = timing.as_json()
+    return write_outputs(args.out, system, seq, info, timing.wall_s)
 
 
 def cmd_demo(args) -> int:

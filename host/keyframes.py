@@ -43,6 +43,7 @@ class Keyframe:
     frames_mapped: int = 0            #: numMappedOnThis
     frames_mapped_total: int = 0      #: numMappedOnThisTotal
     finished: bool = False            #: its depth is final (finalised, or never mapped)
+    parent_id: int | None = None      #: the keyframe it was made from (tracking parent)
 
     @property
     def updates(self) -> int:

@@ -95,6 +95,8 @@ class MappedDepth:
         self.map_records: list[MapRecord] = []
         self.keyframe: Keyframe | None = None
         self._frame_of_kf: TrackedFrame | None = None
+        self.finished_queue: list[Keyframe] = []    #: finished keyframes for the back end
+        self.next_id = lambda: 0 if self.keyframe is None else self.keyframe.id + 1
 
     # --- set-up -------------------------------------------------------------------------------
     def bind(self, rt, camera, tracking, metric_poses: bool) -> None:
@@ -117,6 +119,7 @@ class MappedDepth:
         res = self.depth.finalize()
         kf.idepth, kf.var = self.depth.host_depth()
         kf.finished = True
+        self.finished_queue.append(kf)
         self.map_records.append(MapRecord("finalize", kf.id, kf.frame_index,
                                           (time.perf_counter() - t0) * 1e3, res.summary()))
 
@@ -155,12 +158,38 @@ class MappedDepth:
                                depth_gt=frame.depth, image=np.asarray(frame.image, np.float32))
         if make_keyframe:
             self._frame_of_kf = tracked     # the LATEST tracked frame becomes the keyframe
-        else:
+        elif not getattr(self, "skip_mapping", False):
             self.queue.push(tracked, kf.frames_mapped)
         new = None
         while self._frame_of_kf is not None or len(self.queue):
             new = self._map_iteration() or new
         return new
+
+    def reactivate(self, current: Keyframe, kf: Keyframe) -> None:
+        """Re-activate the finished keyframe ``kf`` (facts 8.6 setFromExistingKF): ``current`` is
+        finalised; ``kf``'s final inverse depth is loaded back into the device map.
+
+        Deviation: LSD-SLAM reloads the full hypotheses (variance, validity, blacklist); here the
+        map is re-initialised from the stored inverse depth (the ground-truth-initialisation
+        variance of facts 8.7), which the next updates refine."""
+        if current is not None and not current.finished:
+            self._finish(current)
+        if current is not None:
+            current.reference = None
+        self._frame_of_kf = None
+        self.queue.frames.clear()
+        t0 = time.perf_counter()
+        self.keyframe = kf
+        ok = np.isfinite(kf.idepth) & (kf.idepth > 0) & np.isfinite(kf.var)
+        depth = np.where(ok, 1.0 / np.where(ok, kf.idepth, 1.0), 0.0).astype(np.float32)
+        self.depth.init_from_depth(kf, depth)
+        kf.finished = False
+        kf.frames_mapped = 0
+        kf.frames_tracked = 0
+        self._refresh_reference()
+        self.map_records.append(MapRecord("reactivate", kf.id, kf.frame_index,
+                                          (time.perf_counter() - t0) * 1e3,
+                                          self.depth.last_result.summary()))
 
     def close(self) -> None:
         """Finalise the current keyframe (end of the sequence)."""
@@ -176,13 +205,13 @@ class MappedDepth:
             t0 = time.perf_counter()
             self._finish(kf)
             pose_new = kf.pose @ Sim3.from_se3(frame.frame_to_kf)
-            new = Keyframe(kf.id + 1, frame.index, frame.timestamp, pose_new, frame.pyramid,
-                           image=frame.image, depth_gt=frame.depth_gt)
+            new = Keyframe(self.next_id(), frame.index, frame.timestamp, pose_new, frame.pyramid,
+                           image=frame.image, depth_gt=frame.depth_gt, parent_id=kf.id)
             scale, passes = self.depth.create_keyframe(new, frame.frame_to_kf, frame.tracking_flags,
                                                        normalize_scale=not self.metric)
             if scale != 1.0:
                 new.pose = kf.pose @ Sim3.from_se3(frame.frame_to_kf, scale)
-            kf.release_device()             # the old keyframe keeps its host data only
+            kf.reference = None             # the old keyframe keeps its pyramid and host data
             self.keyframe = new
             self._refresh_reference()
             self._frame_of_kf = None

@@ -175,8 +175,24 @@ def write_outputs(out_dir: str | Path, system, sequence, run_info: dict, wall_s:
         result = {"summary": summary, "eval": ev}
         track_title = "tracking time per frame"
 
+    from .backend import backend_summary, loop_edge_curve
+    summary.update(backend_summary(system))
+    backend = getattr(system, "backend", None)
+    if backend is not None:
+        stats["backend"] = backend.stats.as_json()
+        stats["relocalisations"] = system.relocalisations
+        stats["reactivations"] = system.reactivations
+        loops = loop_edge_curve(system, ev.get("trajectory") if isinstance(ev, dict) else None)
+        if loops is not None:
+            named = {**named, "loop edges": loops}
+
     with staged_outputs(out_dir, replaces=OUTPUT_NAMES) as stage:
         write_tum_trajectory(stage / "trajectory.txt", stamps, poses)
+        if backend is not None:
+            backend.graph.write_graph(stage / "graph.txt")
+        if system.finished:
+            from .pointcloud import write_ply
+            write_ply(stage / "map.ply", system.finished, camera=system.camera)
         if maps:
             write_keyframe_list(stage / "keyframes.txt",
                                 [(kf.id, kf.timestamp, np.array(tum_row(kf.pose))) for kf in finished])

@@ -58,7 +58,9 @@ from lsdflow.io import write_image, write_text
 from lsdflow.lie import rot_to_quat
 
 #: Valid ``motion`` names for :func:`trajectory` and :func:`render_sequence`.
-MOTIONS: tuple[str, ...] = ("xyz", "circle", "forward", "rotate", "static")
+#: duration of one lap of the ``loop`` motion (s)
+LOOP_PERIOD_S = 8.0
+MOTIONS: tuple[str, ...] = ("xyz", "circle", "forward", "rotate", "static", "loop")
 
 #: First timestamp of a rendered sequence (seconds); frame i is at ``TIME_ORIGIN + i / fps``.
 TIME_ORIGIN = 1_000_000_000.0
@@ -621,6 +623,22 @@ def _motion_function(motion: str, seed: int) -> Callable[[float], np.ndarray]:
             return _se3(r, pivot - r @ pivot)
 
         return rotate
+    if motion == "loop":
+        # A closed loop for loop closure: a horizontal circle of radius 0.4 m (2.5 m of path)
+        # centred 0.4 m behind the start, with a slow vertical bob, always looking at a point
+        # 2.8 m ahead; one lap takes LOOP_PERIOD_S seconds and ends exactly at the start.
+        radius, target, bob = 0.4, np.array([0.0, 0.0, 2.8]), 0.05
+        omega = rng.choice([-1.0, 1.0]) * two_pi / LOOP_PERIOD_S
+
+        def loop(t: float) -> np.ndarray:
+            if t == 0.0:
+                return np.eye(4)
+            a = omega * t
+            position = np.array([radius * math.sin(a), bob * math.sin(2.0 * a),
+                                 radius * (math.cos(a) - 1.0)])
+            return _se3(_look_at(position, target), position)
+
+        return loop
     raise AssertionError(f"motion {motion!r} is listed in MOTIONS but has no definition")
 
 
@@ -639,6 +657,9 @@ def trajectory(motion: str, frames: int, fps: float = 30.0, seed: int = 0) -> li
     * ``forward``: a slow dolly 0.3 m forward (and back), with a slight sway.
     * ``rotate``: panning +-10 degrees (with a little tilt and a few mm of parallax).
     * ``static``: the identity throughout.
+    * ``loop``: one lap of a horizontal circle of radius 0.4 m (with a 5 cm vertical bob) in
+      ``LOOP_PERIOD_S`` seconds, looking at a point 2.8 m ahead, back at the start at the end
+      (``frames = LOOP_PERIOD_S * fps + 1`` closes the loop exactly).
     """
     _check_motion(motion)
     if int(frames) != frames or frames < 1:

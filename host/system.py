@@ -103,6 +103,9 @@ class FrameRecord:
     new_keyframe: bool = False
     lost: bool = False
     reinitialised: bool = False
+    dropped: bool = False             #: real-time mode: superseded before tracking was free
+    relocalised: bool = False         #: tracking resumed on a known keyframe after a loss
+    reactivated: bool = False         #: an old keyframe was re-activated (facts 9.4)
     track_ms: float = 0.0
     pyramid_ms: float = 0.0
     iterations: dict = field(default_factory=dict)
@@ -204,6 +207,10 @@ class GroundTruthPoses:
                             res.good, res.bad, res.n_in)
 
 
+#: a keyframe needs at least this many level-1 keypoints to be tracked on (and to enter the graph)
+MIN_KEYFRAME_POINTS = 100
+
+
 # --- the dataset depth source --------------------------------------------------------------------
 def _has_depth(frame) -> bool:
     return frame.depth is not None and bool(np.any(frame.depth > 0))
@@ -221,6 +228,8 @@ class DatasetDepth:
     def __init__(self, min_grad: float = C.MIN_USE_GRAD):
         self.min_grad = min_grad
         self.keyframe: Keyframe | None = None
+        self.finished_queue: list[Keyframe] = []    #: finished keyframes for the back end
+        self.next_id = lambda: 0 if self.keyframe is None else self.keyframe.id + 1
 
     def bind(self, rt: Runtime, camera, tracking: TrackingPipeline, metric_poses: bool) -> None:
         self.rt = rt
@@ -239,7 +248,10 @@ class DatasetDepth:
                       idepth=np.where(none, np.nan, ref.idepth0_host).astype(np.float32),
                       var=np.where(none, np.nan, ref.var0_host).astype(np.float32),
                       reference=ref, finished=True)
+        kf.reference_is_final = True   # its own buffers: the back end may keep it
         self.keyframe = kf
+        if ref.level(C.SE3_TRACKING_MIN_LEVEL).n >= MIN_KEYFRAME_POINTS:
+            self.finished_queue.append(kf)
         return kf
 
     def mapped_updates(self, kf: Keyframe) -> int:
@@ -253,26 +265,53 @@ class DatasetDepth:
         return self._make(0, frame, pyramid, pose)
 
     def on_lost(self, frame, pyramid: FramePyramid, pose: Sim3) -> Keyframe | None:
-        """Re-initialise a keyframe at the lost frame's (kept) pose from its own depth, if any."""
-        return self._make(self.keyframe.id + 1, frame, pyramid, pose) if _has_depth(frame) else None
+        """Re-initialise a keyframe at the lost frame's (kept) pose from its own depth, if any and
+        if the frame has texture to track on (a black frame has none)."""
+        if not _has_depth(frame):
+            return None
+        ref = TrackingReference.from_depth(self.rt, pyramid, frame.depth, self.tracking.compute_units,
+                                           self.tracking.unroll, min_grad=self.min_grad)
+        if ref.level(C.SE3_TRACKING_MIN_LEVEL).n < MIN_KEYFRAME_POINTS:
+            return None
+        return self._make(self.next_id(), frame, pyramid, pose)
 
     def on_tracked(self, frame, pyramid: FramePyramid, kf: Keyframe, est: PoseEstimate, pose: Sim3,
                    make_keyframe: bool) -> Keyframe | None:
         if make_keyframe and _has_depth(frame):
-            return self._make(kf.id + 1, frame, pyramid, pose)
+            return self._make(self.next_id(), frame, pyramid, pose)
         return None
+
+    def reactivate(self, current: Keyframe, kf: Keyframe) -> None:
+        """Track on the old keyframe ``kf`` again (its reference is kept)."""
+        self.keyframe = kf
 
     def close(self) -> None:
         pass
 
 
 # --- the system ----------------------------------------------------------------------------------
+#: Relocalisation (facts 12): at most this many keyframes are tried per lost frame (neighbours of
+#: the last keyframe first); LSD-SLAM's 6 relocaliser threads make one pass over all keyframes
+#: per frame, which on 2 cores would stall tracking for long stretches.
+RELOCALIZE_TRIES_PER_FRAME = 6
+#: relocalizationTH (facts 9.4, 12): usage * good / (good + bad) must exceed it
+RELOCALIZATION_TH = 0.7
+#: facts 12.4: a relocalised frame needs good / (good + bad) >= 1 - 0.75 (1 - 0.5)
+RELOCALIZE_GOOD_SHARE = 1.0 - 0.75 * (1.0 - C.MIN_GOODPERGOODBAD_PIXEL)
+#: facts 9.4: |log(T_init T_tracked^-1)| below this for a re-position candidate
+REPOSITION_MAX_DISCREPANCY = 0.2
+
+
 class SlamSystem:
-    """See the module docstring. ``process(frame)`` per input frame, then ``close()``."""
+    """See the module docstring. ``process(frame)`` per input frame, then ``close()``.
+
+    ``backend``: a :class:`lsdflow.backend.Backend` (pose graph, constraint search, optimisation)
+    or None (visual odometry: keyframe poses fixed when made).
+    """
 
     def __init__(self, rt: Runtime, camera, pose_source, depth_source,
                  tracking_params: Mapping[str, Any] | None = None,
-                 policy: KeyframePolicy | None = None):
+                 policy: KeyframePolicy | None = None, backend=None):
         self.rt = rt
         self.camera = camera
         self.tracking = TrackingPipeline(rt, tracking_params)
@@ -282,15 +321,21 @@ class SlamSystem:
         pose_source.bind(self.tracking)
         depth_source.bind(rt, camera, self.tracking, pose_source.metric)
         self.store = KeyframeStore()
+        depth_source.next_id = lambda: self.store.next_id
         self.records: list[FrameRecord] = []
+        self.backend = backend
+        self.relocalisations: list[dict] = []
+        self.reactivations: list[dict] = []
+        self._current: Keyframe | None = None
         self._last_frame_to_kf = SE3()     #: the last tracked frame's pose relative to the keyframe
         self._keyframe_due = False
+        self._tracking_lost = False
 
     # --- views --------------------------------------------------------------------------------
     @property
     def keyframe(self) -> Keyframe | None:
-        """The current keyframe (the latest one)."""
-        return self.store.latest
+        """The current keyframe (the one tracking runs on)."""
+        return self._current
 
     @property
     def finished(self) -> list[Keyframe]:
@@ -320,6 +365,108 @@ class SlamSystem:
         """The mapping iterations (empty with dataset depth)."""
         return getattr(self.depth_source, "map_records", [])
 
+    # --- the back end -------------------------------------------------------------------------
+    def _feed_backend(self) -> None:
+        """Hand newly finished keyframes to the back end; apply optimised poses."""
+        done = getattr(self.depth_source, "finished_queue", None)
+        while done:
+            kf = done.pop(0)
+            if self.backend is not None:
+                parent = kf.parent_id
+                self.backend.add_keyframe(kf, parent, None if parent is None
+                                          else self.store.keyframe(parent).pose)
+        self._apply_backend_poses()
+
+    def _apply_backend_poses(self) -> None:
+        if self.backend is None:
+            return
+        poses = self.backend.take_poses()
+        if not poses:
+            return
+        old = {kf.id: kf.pose for kf in self.store}
+        for kf in self.store:   # ascending ids: a parent is always older than its child
+            if kf.id in poses:
+                self.store.set_keyframe_pose(kf.id, poses[kf.id])
+            elif kf.parent_id is not None:
+                p = kf.parent_id
+                self.store.set_keyframe_pose(kf.id, self.store.keyframe(p).pose @ old[p].inverse()
+                                             @ kf.pose)
+
+    def _known_references(self) -> dict:
+        """Tracking references of the keyframes relocalisation may use (graph keyframes' final
+        references, and the current keyframe's)."""
+        refs = dict(self.backend.references) if self.backend is not None else {}
+        if self._current is not None and self._current.reference is not None:
+            refs[self._current.id] = self._current.reference
+        return refs
+
+    def _track_on(self, kf: Keyframe, ref, pyramid, frame_world: Sim3):
+        """Track the frame on keyframe ``kf``'s reference ``ref`` from the pose guess
+        ``frame_world`` (camera-to-world); (outcome, frame_to_kf guess)."""
+        guess = (kf.pose.inverse() @ frame_world).to_se3()
+        out = self.tracker.track(DeviceEvaluator(self.tracking, ref, pyramid), guess.inverse())
+        return out, guess
+
+    def _relocalise(self, frame, pyramid):
+        """Facts 12: try known keyframes (neighbours of the current one first) until one tracks
+        well; returns (keyframe, reference, outcome) or None."""
+        refs = self._known_references()
+        order = [self._current.id] if self._current.id in refs else []
+        if self.backend is not None:
+            order += [k for k in self.backend.neighbours_first(self._current.id)
+                      if k != self._current.id and k in refs]
+        last_world = self.store.world_pose(self.store.last_frame)
+        for k in order[:RELOCALIZE_TRIES_PER_FRAME]:
+            kf = self.store.keyframe(k)
+            out, _ = self._track_on(kf, refs[k], pyramid, last_world)
+            share = out.good_count / max(out.good_count + out.bad_count, 1)
+            if (not out.diverged and out.good and share >= RELOCALIZE_GOOD_SHARE
+                    and out.usage * share > RELOCALIZATION_TH):
+                return kf, refs[k], out
+        return None
+
+    def _reposition_candidate(self, pyramid, frame_world: Sim3):
+        """Facts 9.4 findRePositionCandidate (maxScore 1): an old keyframe near the latest frame
+        that tracks it well, to re-activate instead of making a new keyframe; (kf, outcome)."""
+        from .constraints import KeyframeView, euclidean_overlap
+
+        if self.backend is None:
+            return None
+        views = {k: v for k, v in self.backend.views.items()
+                 if k != self._current.id and v.index >= C.INITIALIZATION_PHASE_COUNT
+                 and k in self.backend.references}
+        if not views:
+            return None
+        me = KeyframeView(-1, -1, frame_world, 1.0, self.camera)
+        ids = euclidean_overlap(me, list(views.values()), 1.0 / C.KF_DIST_WEIGHT ** 2, 0.75, False)
+        best, best_score = None, 1.0
+        for k in sorted(ids):
+            kf = self.store.keyframe(k)
+            ref = self.backend.references[k]
+            guess = (kf.pose.inverse() @ frame_world).to_se3()
+            score = self.policy.score(guess, ref.mean_idepth, 1.0)
+            if not score < best_score:
+                continue
+            out, _ = self._track_on(kf, ref, pyramid, frame_world)
+            if out.diverged or not out.good:
+                continue
+            tracked = out.frame_to_keyframe
+            new_score = self.policy.score(tracked, ref.mean_idepth, out.usage)
+            share = out.good_count / max(out.good_count + out.bad_count, 1)
+            discrepancy = float(np.linalg.norm((guess @ tracked.inverse()).log()))
+            if (out.usage * share > RELOCALIZATION_TH and new_score < best_score
+                    and discrepancy < REPOSITION_MAX_DISCREPANCY):
+                best, best_score = (kf, out), score
+        return best
+
+    def _reactivate(self, kf: Keyframe, frame_to_kf: SE3) -> None:
+        """Make the old keyframe ``kf`` the current one (facts 8.6 setFromExistingKF)."""
+        if kf is not self._current:
+            self.depth_source.reactivate(self._current, kf)
+            self._current = kf
+        self._last_frame_to_kf = frame_to_kf
+        self._keyframe_due = False
+
     # --- one frame ----------------------------------------------------------------------------
     def _record(self, rec: FrameRecord) -> FrameRecord:
         rec._store = self.store
@@ -327,11 +474,34 @@ class SlamSystem:
         return rec
 
     def _new_keyframe(self, kf: Keyframe) -> None:
+        if self._current is not None and kf.parent_id is None:
+            kf.parent_id = self._current.id
         self.store.add_keyframe(kf)
+        self._current = kf
         self._last_frame_to_kf = SE3()
         self._keyframe_due = False
 
-    def process(self, frame) -> FrameRecord:
+    def process(self, frame, map_frame: bool = True) -> FrameRecord:
+        """Track ``frame`` (and, unless ``map_frame`` is false, map it: the real-time mode drops
+        the mapping of frames it is late for; a keyframe change still happens)."""
+        self.depth_source.skip_mapping = not map_frame
+        try:
+            rec = self._process(frame)
+        finally:
+            self.depth_source.skip_mapping = False
+        self._feed_backend()
+        return rec
+
+    def skip(self, frame) -> FrameRecord:
+        """A frame the real-time mode dropped: the last pose, flagged dropped (and lost)."""
+        last = self.store.last_frame
+        self.store.add_frame(frame.index, frame.timestamp, last.parent_id, last.pose_in_parent,
+                             lost=True)
+        return self._record(FrameRecord(frame.index, frame.timestamp, last.parent_id, lost=True,
+                                        dropped=True))
+
+    def _process(self, frame) -> FrameRecord:
+        self._apply_backend_poses()
         t0 = time.perf_counter()
         pyramid = FramePyramid(self.rt, frame.camera, fixed_point=self.depth_source.pyramid_fixed_point)
         pyramid.load(frame.image)
@@ -339,31 +509,39 @@ class SlamSystem:
         pyr_ms = (time.perf_counter() - t0) * 1e3
         store = self.store
 
-        if self.keyframe is None:
+        if self._current is None:
             kf = self.depth_source.first_keyframe(frame, pyramid, self.pose_source.first_pose(frame))
             self._new_keyframe(kf)
             store.add_frame(frame.index, frame.timestamp, kf.id, None)
             return self._record(FrameRecord(frame.index, frame.timestamp, kf.id, new_keyframe=True,
                                             pyramid_ms=pyr_ms, keypoints=kf.keypoints))
 
-        kf = self.keyframe
+        kf = self._current
+        last = store.last_frame
+        relocalised = False
+        if self._tracking_lost and self.pose_source.name == "track":   # relocalise
+            t1 = time.perf_counter()
+            found = self._relocalise(frame, pyramid)
+            ms = (time.perf_counter() - t1) * 1e3
+            if found is None:
+                rec = FrameRecord(frame.index, frame.timestamp, kf.id, lost=True, track_ms=ms,
+                                  pyramid_ms=pyr_ms, keypoints=kf.keypoints)
+                return self._lost(frame, pyramid, rec, last)
+            rkf, _, out = found
+            self.relocalisations.append({"frame": frame.index, "keyframe": rkf.id, "ms": ms})
+            self._reactivate(rkf, out.frame_to_keyframe)
+            kf, relocalised = rkf, True
+
         est = self.pose_source.estimate(kf, pyramid, frame, self.motion_prior)
         lost = self.policy.lost(est.diverged, est.good, len(store)) or self.policy.blank(frame.image)
         rec = FrameRecord(frame.index, frame.timestamp, kf.id, lost=lost, track_ms=est.ms,
                           pyramid_ms=pyr_ms, iterations=est.iterations, evaluations=est.evaluations,
                           good=est.good_count, bad=est.bad_count, n_in=est.n_in,
                           keypoints=kf.keypoints, usage=est.usage)
+        rec.relocalised = relocalised and not lost
         if lost:
-            last = store.last_frame
-            new = self.depth_source.on_lost(frame, pyramid, store.world_pose(last))
-            if new is not None:
-                self._new_keyframe(new)
-                store.add_frame(frame.index, frame.timestamp, new.id, None, lost=True)
-                rec.keyframe_id, rec.new_keyframe, rec.reinitialised = new.id, True, True
-                rec.keypoints = new.keypoints
-            else:  # the last pose, kept relative to the same keyframe
-                store.add_frame(frame.index, frame.timestamp, last.parent_id, last.pose_in_parent, lost=True)
-            return self._record(rec)
+            return self._lost(frame, pyramid, rec, last)
+        self._tracking_lost = False
 
         frame_to_kf = est.frame_to_kf
         if est.good:
@@ -371,10 +549,21 @@ class SlamSystem:
         kf.frames_attached += 1
         self._last_frame_to_kf = frame_to_kf
         rec.kf_score = self.policy.score(frame_to_kf, kf.reference.mean_idepth, est.usage)
-        if self.policy.keyframe_due(rec.kf_score, self.depth_source.mapped_updates(kf), len(store) - 1):
+        if self.policy.keyframe_due(rec.kf_score, self.depth_source.mapped_updates(kf),
+                                    len(store) - 1):
             self._keyframe_due = True
-        new = self.depth_source.on_tracked(frame, pyramid, kf, est, kf.pose @ Sim3.from_se3(frame_to_kf),
-                                           self._keyframe_due)
+        pose = kf.pose @ Sim3.from_se3(frame_to_kf)
+        if self._keyframe_due and self.pose_source.name == "track":
+            found = self._reposition_candidate(pyramid, pose)
+            if found is not None:       # re-activate an old keyframe instead of a new one
+                old, out = found
+                self.reactivations.append({"frame": frame.index, "keyframe": old.id,
+                                           "from": kf.id})
+                self._reactivate(old, out.frame_to_keyframe)
+                store.add_frame(frame.index, frame.timestamp, old.id, out.frame_to_keyframe)
+                rec.keyframe_id, rec.reactivated = old.id, True
+                return self._record(rec)
+        new = self.depth_source.on_tracked(frame, pyramid, kf, est, pose, self._keyframe_due)
         if new is not None:
             self._new_keyframe(new)
             store.add_frame(frame.index, frame.timestamp, new.id, None)
@@ -385,19 +574,43 @@ class SlamSystem:
             store.add_frame(frame.index, frame.timestamp, kf.id, frame_to_kf)
         return self._record(rec)
 
+    def _lost(self, frame, pyramid, rec: FrameRecord, last) -> FrameRecord:
+        """A lost frame: one pose line (the last pose), flagged lost; with dataset depth and no
+        relocalisation a keyframe is re-initialised from the frame's own depth."""
+        self._tracking_lost = True
+        new = self.depth_source.on_lost(frame, pyramid, self.store.world_pose(last))
+        if new is not None:
+            self._new_keyframe(new)
+            self.store.add_frame(frame.index, frame.timestamp, new.id, None, lost=True)
+            rec.keyframe_id, rec.new_keyframe, rec.reinitialised = new.id, True, True
+            rec.keypoints = new.keypoints
+        else:  # the last pose, kept relative to the same keyframe
+            self.store.add_frame(frame.index, frame.timestamp, last.parent_id, last.pose_in_parent,
+                                 lost=True)
+        return self._record(rec)
+
     def close(self) -> None:
-        """End of the sequence (the mapping depth source finalises its keyframe)."""
+        """End of the sequence: the mapping depth source finalises its keyframe; the back end
+        finishes its queue and its last optimisation, whose poses are applied."""
         self.depth_source.close()
+        self._feed_backend()
+        if self.backend is not None:
+            self.backend.wait_idle()
+            self.backend.close()
+            self._apply_backend_poses()
 
 
 def build_system(rt: Runtime, camera, pose_source: str = "track", depth_source: str = "mapping", *,
                  tracking_params: Mapping[str, Any] | None = None,
                  mapping_params: Mapping[str, Any] | None = None,
-                 groundtruth: np.ndarray | None = None, seed: int = 0, map_observer=None) -> SlamSystem:
+                 groundtruth: np.ndarray | None = None, seed: int = 0, map_observer=None,
+                 backend: bool = True, threaded: bool = False) -> SlamSystem:
     """The system of a run mode by the CLI's names: ``pose_source`` ``track`` | ``groundtruth``
     (with ``groundtruth``: (N, 4, 4) camera-to-world, world = first camera), ``depth_source``
     ``mapping`` (``mapping_params``, ``seed`` of the random initialisation, ``map_observer`` for
-    the DepthMap) | ``dataset``."""
+    the DepthMap) | ``dataset``. ``backend``: with tracked poses, the pose graph, constraint
+    search and relocalisation onto graph keyframes (:mod:`lsdflow.backend`); ``threaded``: the
+    back end in its own thread (real-time mode) instead of lock-step."""
     if pose_source not in ("track", "groundtruth"):
         raise ValueError(f"pose_source must be 'track' or 'groundtruth', not {pose_source!r}")
     if depth_source not in ("mapping", "dataset"):
@@ -410,4 +623,12 @@ def build_system(rt: Runtime, camera, pose_source: str = "track", depth_source: 
     poses = TrackerPoses() if pose_source == "track" else GroundTruthPoses(groundtruth)
     depth = (MappedDepth(mapping_params, seed, map_observer) if depth_source == "mapping"
              else DatasetDepth())
-    return SlamSystem(rt, camera, poses, depth, tracking_params)
+    system = SlamSystem(rt, camera, poses, depth, tracking_params)
+    if backend and pose_source == "track":  # ground-truth poses need no pose graph
+        from .backend import Backend
+        metric = depth_source == "dataset"
+        system.backend = Backend(rt, camera, system.tracking.compute_units, system.tracking.unroll,
+                                 fix_scale=metric, min_index=0, threaded=threaded,
+                                 tracking=None if threaded else system.tracking,
+                                 tracking_params=tracking_params)
+    return system

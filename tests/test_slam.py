@@ -151,7 +151,8 @@ class RecordingTracker(SE3Tracker):
 
 @pytest.fixture(scope="module")
 def track_run(runtime, seq) -> SlamSystem:
-    system = build_system(runtime, seq.camera, pose_source="track")
+    system = build_system(runtime, seq.camera, pose_source="track", backend=False)  # VO: the
+    # mapper's own poses (the back end's optimisation would move them; tests/test_backend_*.py)
     system.tracker = RecordingTracker()
     for i in range(FRAMES):
         system.process(seq[i])

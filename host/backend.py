@@ -1,0 +1,338 @@
+"""The SLAM back end: the keyframe pose graph, constraint search / loop closure and optimisation
+(facts 11, 13), fed with every finished keyframe.
+
+:class:`Backend` owns
+
+* a :class:`lsdflow.posegraph.PoseGraph`: one Sim(3) vertex per finished keyframe (its
+  camera-to-world pose), the first one the fixed anchor;
+* the keyframes' *final* tracking references (:class:`lsdflow.pyramid.TrackingReference` built
+  from the finished inverse depth and variance on the keyframe's pyramid, owned buffers: the
+  mapping core reuses its own), what the Sim(3) aligner, the close test and the relocaliser
+  track against;
+* a :class:`lsdflow.constraints.ThumbnailIndex` (appearance candidate for far loops) and a
+  :class:`lsdflow.constraints.FailureMemory`.
+
+For each finished keyframe (:meth:`Backend.add_keyframe`) it runs LSD-SLAM's
+findConstraintsForNewKeyFrames (:func:`lsdflow.constraints.find_constraints` with forceParent:
+the parent edge from the Sim(3) alignment of the keyframe with its tracking parent, facts 11.5,
+plus close and far candidates, facts 11.2-11.4) with the real aligner
+(:func:`lsdflow.sim3.align.sim3_aligner`; ``fix_scale`` in the depth-source mode, whose poses are
+metric), then optimises the whole graph (facts 13). The optimised keyframe poses are handed to
+``on_poses(poses)``; the system writes them into the keyframe store, so every frame moves with its
+parent keyframe.
+
+``min_index`` (LSD-SLAM: 5, the initialisation phase) excludes the first keyframes as candidates.
+Here it defaults to 1: only keyframe 0 is excluded. LSD-SLAM excludes the first five because their
+depth still carries the random initialisation; in lsdflow a keyframe is finished only after more
+than MIN_NUM_MAPPED updates and its reciprocal Sim(3) test has to pass, and a loop back to the
+start of a sequence can only close against the early keyframes (LSD-SLAM measured on the room
+loop: 0 constraints). Keyframe 0 itself stays excluded in the monocular mode (its depth started
+as noise); with dataset depth (metric, exact from frame 0) ``min_index`` is 0.
+
+Threads (facts 10): in lock-step mode (``threaded=False``) every call runs to completion in the
+caller's thread: deterministic. With ``threaded=True`` the keyframes queue up for a worker thread
+with its own OpenCL command queue (:func:`fork_runtime`, same context), whose optimised poses are
+picked up by the system with :meth:`Backend.take_poses` between frames (the tracking thread never
+waits for it).
+"""
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pyopencl as cl
+
+from . import constants as C
+from .constraints import (FailureMemory, KeyframeView, SearchResult, ThumbnailIndex,
+                          find_constraints)
+from .lie import SE3, Sim3
+from .opencl import Runtime
+from .posegraph import PoseGraph
+from .pyramid import TrackingReference
+from .tracker import DeviceEvaluator, SE3Tracker, TrackerSettings
+
+
+def fork_runtime(rt: Runtime) -> Runtime:
+    """A Runtime on the same device and context with its own in-order command queue and its own
+    program cache (kernel objects are not shared between threads)."""
+    r = object.__new__(type(rt))
+    r.device_spec, r.prefer = rt.device_spec, rt.prefer
+    r.device, r.context = rt.device, rt.context
+    r.queue = cl.CommandQueue(rt.context)
+    r._programs = {}
+    return r
+
+
+def final_reference(rt: Runtime, kf, compute_units: int, unroll: int) -> TrackingReference:
+    """The tracking reference of a finished keyframe from its host inverse depth and variance (NaN
+    = none -> -1, invalid) on its own pyramid, with buffers of its own."""
+    none = ~np.isfinite(kf.var) | ~np.isfinite(kf.idepth)
+    d = np.where(none, -1.0, kf.idepth).astype(np.float32)
+    v = np.where(none, -1.0, kf.var).astype(np.float32)
+    return TrackingReference(rt, kf.pyramid, d, v, compute_units, unroll)
+
+
+#: The close test's permaref tracking (facts 4.8): level 4 only, the "TestTrack" LM settings.
+PERMAREF_SETTINGS = TrackerSettings(max_its=(0, 0, 0, 0, 5), lambda_initial=0.0, step_size_min=1e-3,
+                                    convergence_eps=0.98, min_level=4, max_level=4)
+
+
+@dataclass
+class BackendStats:
+    """What the back end did (``stats.json``)."""
+
+    keyframes: int = 0
+    edges_tried: int = 0
+    edges_accepted: int = 0
+    loop_edges: int = 0               #: accepted constraint tests that are not the parent's
+    parent_fallbacks: int = 0
+    optimizations: int = 0
+    search_ms: list = field(default_factory=list)
+    optimize_ms: list = field(default_factory=list)
+    busy_s: float = 0.0
+    searches: list = field(default_factory=list)
+
+    def as_json(self) -> dict:
+        from .outputs import _percentiles
+        return {"keyframes": self.keyframes, "edges_tried": self.edges_tried,
+                "edges_accepted": self.edges_accepted, "loop_edges": self.loop_edges,
+                "parent_fallbacks": self.parent_fallbacks, "optimizations": self.optimizations,
+                "constraint_search_ms": _percentiles(self.search_ms),
+                "optimize_ms": _percentiles(self.optimize_ms), "busy_s": self.busy_s,
+                "searches": self.searches}
+
+
+class Backend:
+    """See the module docstring."""
+
+    def __init__(self, rt: Runtime, camera, compute_units: int, unroll: int, *,
+                 fix_scale: bool = False, min_index: int = 1, threaded: bool = False,
+                 appearance: bool = True, close_test: bool = True, tracking=None,
+                 tracking_params=None):
+        self.camera = camera
+        self.compute_units, self.unroll = compute_units, unroll
+        self.fix_scale = fix_scale
+        self.min_index = min_index
+        self.threaded = threaded
+        self.rt = fork_runtime(rt) if threaded else rt
+        self.graph = PoseGraph()
+        self.references: dict[int, TrackingReference] = {}
+        self.views: dict[int, KeyframeView] = {}
+        self.parents: dict[int, int | None] = {}
+        self.failures = FailureMemory()
+        self.index = ThumbnailIndex() if appearance else None
+        self.close_test = close_test
+        self.stats = BackendStats()
+        self._tracking = tracking      #: the tracking pipeline (lock-step: the system's)
+        self._tracking_params = tracking_params
+        self._lock = threading.Lock()
+        self._pending_poses: dict[int, Sim3] | None = None
+        self._queue: queue.Queue = queue.Queue()
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+        if threaded:
+            self._thread = threading.Thread(target=self._run, name="lsdflow-constraints",
+                                            daemon=True)
+            self._thread.start()
+
+    # --- the device pieces --------------------------------------------------------------------
+    @property
+    def tracking(self):
+        """A tracking pipeline on the back end's runtime (for the close test's SE(3) tracking)."""
+        if self._tracking is None:
+            from .tracking.pipeline import TrackingPipeline
+            self._tracking = TrackingPipeline(self.rt, self._tracking_params)
+        return self._tracking
+
+    def _align(self):
+        from .sim3.align import sim3_aligner
+        return sim3_aligner(self.rt, self.references, fix_scale=self.fix_scale)
+
+    def _track_se3(self, ref_id: int, frame_id: int, init: SE3) -> tuple[SE3, bool]:
+        """Permaref SE(3) tracking of keyframe ``frame_id``'s image on ``ref_id`` (facts 4.8)."""
+        ref = self.references[ref_id]
+        pyr = self.references[frame_id].pyramid
+        out = SE3Tracker(PERMAREF_SETTINGS).track(DeviceEvaluator(self.tracking, ref, pyr), init)
+        return out.T, bool(out.good and not out.diverged)
+
+    def _reference(self, kf) -> TrackingReference:
+        if getattr(kf, "reference_is_final", False) and kf.reference is not None:
+            return kf.reference
+        return final_reference(self.rt, kf, self.compute_units, self.unroll)
+
+    # --- keyframes in ---------------------------------------------------------------------------
+    def add_keyframe(self, kf, parent_id: int | None, parent_pose: Sim3 | None = None) -> None:
+        """A finished keyframe (pose, idepth, var, image, pyramid) with its tracking parent;
+        ``parent_pose``: the parent's pose as the caller knew it when ``kf.pose`` was made (the
+        vertex starts at the parent's current estimate times the tracked relative pose)."""
+        item = (kf, parent_id, kf.pose, parent_pose)
+        if self.threaded:
+            self._raise()
+            self._queue.put(item)
+        else:
+            self._process(*item)
+
+    def _process(self, kf, parent_id: int | None, pose: Sim3, parent_pose: Sim3 | None) -> None:
+        t0 = time.perf_counter()
+        if kf.id in self.views:     # a re-activated keyframe finished again: new depth only
+            self.references[kf.id] = self._reference(kf)
+            self.stats.busy_s += time.perf_counter() - t0
+            return
+        ref = self._reference(kf)
+        self.references[kf.id] = ref
+        self.parents[kf.id] = parent_id
+        # the vertex's pose: the parent's current estimate times the tracked relative pose
+        if parent_id is not None and parent_id in self.graph and parent_pose is not None:
+            pose = self.graph.pose(parent_id) @ (parent_pose.inverse() @ pose)
+        view = KeyframeView(kf.id, len(self.views), pose, float(ref.mean_idepth), self.camera,
+                            parent_id)
+        self.graph.add_keyframe(kf.id, pose)
+        self.views[kf.id] = view
+        self.stats.keyframes += 1
+        if parent_id is None or parent_id not in self.views:
+            if self.index is not None and kf.image is not None:
+                self.index.add(kf.id, kf.image)
+            self.stats.busy_s += time.perf_counter() - t0
+            return
+        match = None
+        if self.index is not None and kf.image is not None:
+            # far loops only: keyframes fewer than 4 edges from the parent are close anyway
+            skip = {k for k, d in self.graph.graph_distances(parent_id).items() if d < 4}
+            skip |= {k for k, v in self.views.items() if v.index < self.min_index}
+            best = self.index.best_match(kf.image, exclude=skip | {kf.id})
+            match = best[0] if best is not None else None
+            self.index.add(kf.id, kf.image)
+        res: SearchResult = find_constraints(
+            view, self.views, self.graph.adjacency(), self._align(),
+            track_se3=self._track_se3 if self.close_test else None, appearance_match=match,
+            failures=self.failures, force_parent=True, min_index=self.min_index)
+        for e in res.edges:
+            e.add_to(self.graph)
+        t1 = time.perf_counter()
+        self.stats.search_ms.append((t1 - t0) * 1e3)
+        self.stats.edges_tried += res.tried
+        self.stats.edges_accepted += res.accepted
+        loops = [t for t in res.tests if t.accepted and t.b != parent_id]
+        self.stats.loop_edges += len(loops)
+        self.stats.parent_fallbacks += int(res.parent_fallback)
+        self.stats.searches.append({
+            "keyframe": kf.id, "parent": parent_id, "candidates": res.candidates,
+            "close": res.close, "far": res.far, "appearance_match": match,
+            "tests": [{"b": t.b, "accepted": t.accepted, "stage": t.stage,
+                       "consistency": t.consistency if math.isfinite(t.consistency) else None}
+                      for t in res.tests],
+            "parent_fallback": res.parent_fallback, "ms": (t1 - t0) * 1e3})
+        self._optimize()
+        self.stats.busy_s += time.perf_counter() - t0
+
+    def _optimize(self) -> None:
+        t0 = time.perf_counter()
+        self.graph.optimize()
+        self.stats.optimizations += 1
+        self.stats.optimize_ms.append((time.perf_counter() - t0) * 1e3)
+        poses = self.graph.poses()
+        if self.fix_scale:  # metric mode: the graph's scale freedom is not used (scale 1)
+            poses = {k: Sim3(p.R, p.t, 1.0) for k, p in poses.items()}
+        with self._lock:
+            for k, p in poses.items():
+                v = self.views[k]
+                self.views[k] = KeyframeView(v.id, v.index, p, v.mean_idepth, v.camera, v.parent)
+            self._pending_poses = dict(poses)
+
+    # --- poses out ------------------------------------------------------------------------------
+    def take_poses(self) -> dict[int, Sim3] | None:
+        """The latest optimised keyframe poses not yet taken (None if none)."""
+        self._raise()
+        with self._lock:
+            p, self._pending_poses = self._pending_poses, None
+        return p
+
+    def wait_idle(self) -> None:
+        """Block until every queued keyframe has been processed (threaded mode)."""
+        if self.threaded:
+            self._queue.join()
+        self._raise()
+
+    def close(self) -> None:
+        if self._thread is not None:
+            self._queue.put(None)
+            self._thread.join()
+            self._thread = None
+        self._raise()
+
+    # --- queries (relocalisation) ----------------------------------------------------------------
+    def neighbours_first(self, last_id: int | None) -> list[int]:
+        """Keyframe ids in the graph ordered by graph distance from ``last_id`` (its neighbours
+        first), then the unreachable ones; ties by id, newest first."""
+        ids = self.graph.keyframe_ids()
+        if last_id is None or last_id not in self.graph:
+            return sorted(ids, reverse=True)
+        dist = self.graph.graph_distances(last_id)
+        return sorted(ids, key=lambda k: (dist.get(k, 10 ** 9), -k))
+
+    # --- the worker thread -------------------------------------------------------------------------
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            try:
+                if item is None:
+                    return
+                if self._error is None:
+                    self._process(*item)
+            except BaseException as exc:    # surfaced in the caller's thread
+                self._error = exc
+            finally:
+                self._queue.task_done()
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            err, self._error = self._error, None
+            raise RuntimeError(f"the constraint/optimisation thread failed: {err}") from err
+
+
+# --- outputs --------------------------------------------------------------------------------------
+def loop_edge_curve(system, trajectory_eval: dict | None) -> np.ndarray | None:
+    """The accepted constraint (loop) edges of ``system``'s graph as one polyline of NaN-separated
+    segments between the keyframes' positions, (N, 3), transformed like the plotted estimate
+    (with the trajectory evaluation's alignment when there is one); None without such edges."""
+    backend = getattr(system, "backend", None)
+    if backend is None:
+        return None
+    edges = {tuple(sorted((e.a, e.b))) for e in backend.graph.edges() if e.kind == "constraint"}
+    if not edges:
+        return None
+    A = None
+    if trajectory_eval and "ate_alignment" in trajectory_eval:
+        A = np.array(trajectory_eval["ate_alignment"], np.float64)
+    pts = []
+    for a, b in sorted(edges):
+        for k in (a, b):
+            p = system.store.keyframe(k).pose.t
+            pts.append(A[:3, :3] @ p + A[:3, 3] if A is not None else p)
+        pts.append(np.full(3, np.nan))
+    return np.array(pts, np.float64)
+
+
+def backend_summary(system) -> dict:
+    """Per-thread busy time, constraint search and optimisation times, edges tried/accepted and
+    relocalisations (the ``stats.json`` summary's back-end part)."""
+    recs = system.records
+    out = {
+        "tracking_busy_s": float(sum(r.track_ms + r.pyramid_ms for r in recs)) / 1e3,
+        "mapping_busy_s": float(sum(m.ms for m in system.map_records)) / 1e3,
+        "relocalisations": len(getattr(system, "relocalisations", [])),
+        "reactivations": len(getattr(system, "reactivations", [])),
+    }
+    backend = getattr(system, "backend", None)
+    if backend is not None:
+        st = backend.stats.as_json()
+        out.update(constraint_busy_s=st["busy_s"], edges_tried=st["edges_tried"],
+                   edges_accepted=st["edges_accepted"], loop_edges=st["loop_edges"],
+                   parent_fallbacks=st["parent_fallbacks"], optimizations=st["optimizations"],
+                   constraint_search_ms=st["constraint_search_ms"], optimize_ms=st["optimize_ms"],
+                   graph_edges=len(backend.graph.edges()))
+    return out

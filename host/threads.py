@@ -1,0 +1,182 @@
+"""Running a :class:`lsdflow.system.SlamSystem` over a sequence: lock-step or real time (facts 10).
+
+* Frames are read and undistorted ahead in their own thread (:class:`FrameReader`, a bounded
+  queue), in both modes: reading a PNG and undistorting it no longer runs in series with tracking.
+* **Lock-step** (the default of ``lsdflow run`` and of the tests): every frame is tracked, then
+  mapped until the mapping queue is empty (LSD-SLAM's dataset runner with hz = 0: tracking waits
+  for mapping); the back end (constraint search, optimisation) runs to completion on each finished
+  keyframe. Every result is a deterministic function of the input: two runs write byte-identical
+  outputs.
+* **Real time** (``--realtime``): frames arrive at the sequence's rate (their timestamps; or as
+  fast as tracking takes them with ``paced=False``). When tracking is free it takes the NEWEST
+  frame that has arrived; frames it never got to are *dropped* (a live camera's frames are not
+  queued forever) and keep the last pose, flagged ``dropped`` in stats.json. Mapping is skipped for
+  a frame when the next frame has already arrived (mapping drops what it cannot keep up with); the
+  back end runs in its own thread with its own OpenCL command queue, so constraint search and
+  optimisation never stall tracking. Results depend on timing (not deterministic).
+
+Deviation from the issue (not done yet): mapping still runs in the tracking thread, between
+frames, rather than in a thread of its own with a double-buffered tracking reference.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class FrameReader:
+    """Reads ``sequence[i]`` for i in ``indices`` in a thread, ``depth`` frames ahead."""
+
+    def __init__(self, sequence, indices=None, depth: int = 8):
+        self.sequence = sequence
+        self.indices = list(range(len(sequence)) if indices is None else indices)
+        self._q: queue.Queue = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="lsdflow-reader", daemon=True)
+        self.read_s = 0.0
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            for i in self.indices:
+                if self._stop.is_set():
+                    return
+                t0 = time.perf_counter()
+                f = self.sequence[i]
+                self.read_s += time.perf_counter() - t0
+                self._q.put(("frame", f))
+        except BaseException as exc:        # re-raised in the consumer's thread
+            self._q.put(("error", exc))
+            return
+        self._q.put(("end", None))
+
+    def __iter__(self):
+        while True:
+            kind, item = self._q.get()
+            if kind == "end":
+                return
+            if kind == "error":
+                raise item
+            yield item
+
+    def close(self) -> None:
+        self._stop.set()
+        while self._thread.is_alive():
+            try:
+                self._q.get(timeout=0.05)
+            except queue.Empty:
+                pass
+
+
+@dataclass
+class RunTiming:
+    """What a run measured (``stats.json`` ``run_timing``)."""
+
+    mode: str
+    frames: int = 0
+    processed: int = 0
+    dropped: int = 0
+    mapped: int = 0
+    wall_s: float = 0.0
+    read_s: float = 0.0
+    latency_ms: list = field(default_factory=list)
+
+    def as_json(self) -> dict:
+        lat = np.asarray(self.latency_ms, np.float64)
+        out = {"mode": self.mode, "frames": self.frames, "processed": self.processed,
+               "dropped": self.dropped, "mapped": self.mapped, "wall_s": self.wall_s,
+               "reader_busy_s": self.read_s,
+               "fps": self.processed / self.wall_s if self.wall_s > 0 else 0.0}
+        if lat.size:
+            out.update(latency_ms_median=float(np.median(lat)),
+                       latency_ms_p99=float(np.percentile(lat, 99)))
+        return out
+
+
+def run_lockstep(system, sequence, progress=None) -> RunTiming:
+    """Every frame, in order, tracked then mapped (see the module docstring)."""
+    timing = RunTiming("lockstep", frames=len(sequence))
+    reader = FrameReader(sequence)
+    t0 = time.perf_counter()
+    try:
+        for n, frame in enumerate(reader, 1):
+            t1 = time.perf_counter()
+            rec = system.process(frame)
+            timing.latency_ms.append((time.perf_counter() - t1) * 1e3)
+            timing.processed += 1
+            if progress is not None:
+                progress(n, rec)
+        system.close()
+    finally:
+        reader.close()
+    timing.wall_s = time.perf_counter() - t0
+    timing.read_s = reader.read_s
+    timing.mapped = timing.processed
+    return timing
+
+
+def run_realtime(system, sequence, paced: bool = True, progress=None) -> RunTiming:
+    """Frames at the sequence's rate (``paced``: frame i arrives at its timestamp after the first
+    one's) or as fast as tracking takes them; see the module docstring. ``latency_ms``: from a
+    frame's arrival to its pose. A frame taken more than half a frame period after its arrival is
+    tracked but not mapped."""
+    timing = RunTiming("realtime" if paced else "realtime-unpaced", frames=len(sequence))
+    reader = FrameReader(sequence)
+    it = iter(reader)
+    period = 1.0 / 30.0
+    if paced and len(sequence) > 1:
+        period = max(1e-3, (sequence[len(sequence) - 1].timestamp - sequence[0].timestamp)
+                     / (len(sequence) - 1))
+    t0 = time.perf_counter()
+    first_ts = None
+    pending: list = []
+    exhausted = False
+    try:
+        while True:
+            if not pending:
+                f = next(it, None)
+                if f is None:
+                    break
+                pending.append(f)
+            if first_ts is None:
+                first_ts = pending[0].timestamp
+            if not paced:
+                take, pending = pending[0], pending[1:]
+                t_in, late = time.perf_counter(), False
+            else:
+                def arrival(fr):
+                    return t0 + (fr.timestamp - first_ts)
+                wait = arrival(pending[0]) - time.perf_counter()
+                if wait > 0:
+                    time.sleep(wait)
+                while not exhausted and arrival(pending[-1]) <= time.perf_counter():
+                    f = next(it, None)
+                    if f is None:
+                        exhausted = True
+                    else:
+                        pending.append(f)
+                now = time.perf_counter()
+                arrived = [fr for fr in pending if arrival(fr) <= now]
+                pending = pending[len(arrived):]
+                take = arrived[-1]
+                for fr in arrived[:-1]:     # superseded before tracking was free: dropped
+                    system.skip(fr)
+                    timing.dropped += 1
+                t_in = arrival(take)
+                late = now - t_in > 0.5 * period
+            rec = system.process(take, map_frame=not late)
+            timing.latency_ms.append((time.perf_counter() - t_in) * 1e3)
+            timing.processed += 1
+            timing.mapped += int(not late)
+            if progress is not None:
+                progress(timing.processed + timing.dropped, rec)
+        system.close()
+    finally:
+        reader.close()
+    timing.wall_s = time.perf_counter() - t0
+    timing.read_s = reader.read_s
+    return timing

@@ -1,0 +1,144 @@
+"""The SLAM back end in the system (host/backend.py, host/system.py, host/threads.py) on one
+rendered loop: lsdflow.synth 'loop' motion (a 0.4 m circle, 2.55 m of path, back at the start),
+320x240, 15 frames/s, 121 frames (one lap), rendered once for the module.
+
+* the loop closes: with the pose graph the start-end gap after the final optimisation is small
+  (monocular and with dataset depth), and constraint edges back to keyframe 0 were accepted;
+* relocalisation: 10 black frames (a blackout) after the initialisation phase; tracking is lost
+  during them, resumes within 5 frames of the blackout's end on a known keyframe, and the poses
+  after it agree with the ground truth; one pose line per frame, the lost ones flagged;
+* two lock-step runs give byte-identical outputs (trajectory, keyframes, graph, map).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from lsdflow.datasets import open_sequence
+from lsdflow.evaluate import evaluate_trajectory
+from lsdflow.lie import Sim3
+from lsdflow.synth import render_sequence
+from lsdflow.system import build_system
+from lsdflow.threads import run_lockstep
+
+FRAMES = 121
+#: monocular start-end gap (metres, after Sim(3) alignment to the ground truth): measured
+#: 21.7 mm with the loop closed (68 mm with min_index 1, no edge to keyframe 0; 81 mm without
+#: the back end) on 2026-12-17 (AMD EPYC, PoCL 3.0); bound 1.4x
+MONO_GAP_MAX_M = 0.030
+#: dataset depth: measured gap 0.63 mm, ATE 2.40 mm (0.094 % of 2.55 m); bounds ~1.4x
+RGBD_GAP_MAX_M = 0.0009
+RGBD_ATE_MAX_M = 0.0034
+#: blackout: frames BLACK_FROM .. BLACK_FROM + 9 are black
+BLACK_FROM = 85
+#: poses after the blackout (tracked again) against the ground truth, dataset depth, 
+#: (world = the first camera): measured max 4.8 mm on 2026-12-17 (AMD EPYC, PoCL 3.0); bound 1.4x
+AFTER_BLACKOUT_ERR_MAX_M = 0.0068
+
+
+@pytest.fixture(scope="module")
+def runtime():
+    from lsdflow.opencl import Runtime
+    return Runtime()
+
+
+@pytest.fixture(scope="module")
+def loop_seq(tmp_path_factory):
+    path = tmp_path_factory.mktemp("loop") / "seq"
+    render_sequence(path, frames=FRAMES, motion="loop", width=320, height=240, fps=15.0)
+    return open_sequence(path)
+
+
+def _run(runtime, seq, depth_source, **kw):
+    system = build_system(runtime, seq.camera, "track", depth_source, **kw)
+    for i in range(len(seq)):
+        system.process(seq[i])
+    system.close()
+    return system
+
+
+def _gap_and_ate(system, seq, align):
+    stamps, poses = system.store.trajectory()
+    gt = seq.groundtruth_for(stamps)
+    ev = evaluate_trajectory(stamps, poses, stamps, gt, align=align)
+    s = ev.get("ate_scale", 1.0) if align == "sim3" else 1.0
+    gap = float(np.linalg.norm(poses[-1, :3] - poses[0, :3])) * s
+    return gap, ev["ate_rmse"]
+
+
+def test_monocular_loop_closes(runtime, loop_seq):
+    system = _run(runtime, loop_seq, "mapping")
+    gap, _ = _gap_and_ate(system, loop_seq, "sim3")
+    assert gap < MONO_GAP_MAX_M
+    edges = system.backend.graph.edges()
+    last = max(k.id for k in system.store)
+    assert any(e.kind == "constraint" and {e.a, e.b} == {0, last} for e in edges), \
+        "the last keyframe is joined to the first by a loop edge"
+    st = system.backend.stats
+    assert st.edges_accepted <= st.edges_tried and st.loop_edges > 0
+    assert not any(r.lost for r in system.records)
+
+
+def test_rgbd_loop_closes_with_the_scale_held(runtime, loop_seq):
+    system = _run(runtime, loop_seq, "dataset")
+    gap, ate = _gap_and_ate(system, loop_seq, "se3")
+    assert gap < RGBD_GAP_MAX_M and ate < RGBD_ATE_MAX_M
+    assert all(abs(kf.pose.s - 1.0) < 1e-9 for kf in system.store), "scale held at 1"
+
+
+def test_relocalisation_after_a_blackout(runtime, loop_seq):
+    def frame(i):
+        f = loop_seq[i]
+        if BLACK_FROM <= i < BLACK_FROM + 10:
+            return dataclasses.replace(f, image=np.zeros_like(f.image))
+        return f
+
+    system = build_system(runtime, loop_seq.camera, "track", "dataset")
+    for i in range(len(loop_seq)):
+        system.process(frame(i))
+    system.close()
+    recs = system.records
+    assert len(system.store.frames) == len(loop_seq) == len(recs), "one pose line per frame"
+    lost = [r.index for r in recs if r.lost]
+    assert lost and min(lost) >= BLACK_FROM, "lost only once the blackout starts"
+    end = BLACK_FROM + 10
+    assert max(lost) < end + 5, "tracking resumes within 5 frames of the blackout's end"
+    assert system.relocalisations and system.relocalisations[0]["frame"] < end + 5
+    stamps, poses = system.store.trajectory()
+    gt = loop_seq.groundtruth_for(stamps)
+    after = np.arange(max(lost) + 1, len(recs))
+    err = np.linalg.norm(poses[after, :3] - gt[after, :3], axis=1)  # world = first camera, metric
+    assert err.max() < AFTER_BLACKOUT_ERR_MAX_M
+
+
+def test_two_lockstep_runs_write_identical_outputs(runtime, loop_seq, tmp_path):
+    from lsdflow.outputs import write_outputs
+
+    class Prefix:   # the first 40 frames (two keyframe changes, constraint tests, optimisation)
+        def __init__(self, seq):
+            self.seq = seq
+            self.camera = seq.camera
+            self.has_groundtruth = seq.has_groundtruth
+
+        def __len__(self):
+            return 40
+
+        def __getitem__(self, i):
+            return self.seq[i]
+
+        def groundtruth_for(self, stamps):
+            return self.seq.groundtruth_for(stamps)
+
+    outs = []
+    for k in range(2):
+        system = build_system(runtime, loop_seq.camera, "track", "mapping")
+        run_lockstep(system, Prefix(loop_seq))
+        assert system.backend.stats.edges_tried > 0
+        out = tmp_path / f"run{k}"
+        write_outputs(out, system, Prefix(loop_seq), {"run": 0}, 1.0)
+        outs.append(out)
+    for name in ("trajectory.txt", "keyframes.txt", "graph.txt", "map.ply"):
+        a, b = (o / name for o in outs)
+        assert a.read_bytes() == b.read_bytes(), name
