@@ -281,7 +281,8 @@ class ReductionPipeline:
             self.fifos.check(self.fifos.fetch_status(q, blocking=True))
         else:
             cl.enqueue_copy(q, self.result_host, self.result, is_blocking=True)
-        return self.result_host.reshape(self.compute_units, self.nsum).astype(np.float64).sum(axis=0)
+        per_cu = self.result_host.reshape(self.compute_units, self.nsum)
+        return per_cu.astype(np.float64).sum(axis=0)
 
     def last_flags(self) -> np.ndarray:
         """Per-keypoint flags (the accumulator's bits) of the last evaluation, (n,) uint8."""

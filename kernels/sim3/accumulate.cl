@@ -12,10 +12,9 @@
  *   g[i]    += (wp rp) Jp_i + (wd rd) Jd_i
  *   err_p += (wp rp) rp, err_d += (wd rd) rd, usage, n_p (in bounds), n_d (with depth), good, bad
  *
- * Banks: as in the tracking core, lane l of block i adds into bank
- * (i mod SIM3_LANE_BANKS) * SIM3_UNROLL + l; at the end the banks are combined once, in a fixed
- * order (the lane-bank sets in order, then the lanes in order), so the result never depends on
- * timing and host/reference/sim3/accumulate.py reproduces it bit for bit.
+ * Banks: the banked accumulator of kernels/common/banked.h, as in the tracking core, with
+ * SIM3_NSUM sums and SIM3_LANE_BANKS lane-bank sets; host/reference/sim3/accumulate.py
+ * reproduces its fixed combining order bit for bit.
  *
  * Channels  : ch_residual_to_accumulate (sim3_term) in, n_blk blocks per compute unit
  * Memory out: result[cu * SIM3_NSUM + k], k = 0..27 A, 28..34 g, 35 err_p, 36 err_d, 37 usage,
@@ -25,6 +24,9 @@
  * Parameters: SIM3_BANKS, SIM3_UNROLL, SIM3_CU
  */
 #include "sim3/channels.h"
+#define LSD_BANKED_NSUM SIM3_NSUM
+#define LSD_BANKED_LANE_BANKS SIM3_LANE_BANKS
+#include "common/banked.h"
 
 static inline void sim3_jacobians(const sim3_term t, vfloat Jp[7], vfloat Jd[7])
 {
@@ -46,14 +48,6 @@ static inline void sim3_jacobians(const sim3_term t, vfloat Jp[7], vfloat Jd[7])
     Jd[4] = -nx * iz;
     Jd[5] = zero;
     Jd[6] = iz;
-}
-
-static inline void sim3_acc_clear(vfloat acc[SIM3_LANE_BANKS][SIM3_NSUM])
-{
-    for (int b = 0; b < SIM3_LANE_BANKS; ++b) {
-        UNROLL_LOOP(SIM3_NSUM)
-        for (int k = 0; k < SIM3_NSUM; ++k) acc[b][k] = (vfloat)0.0f;
-    }
 }
 
 /* Add one block into one lane-bank set. Lanes without a residual add exact zeros. */
@@ -92,38 +86,13 @@ static inline void sim3_acc_add(vfloat bank[SIM3_NSUM], const sim3_term t)
     bank[41] += VSEL(zero, one, inb & ~good);
 }
 
-/* Combine the banks in a fixed order and write this compute unit's sums. */
-static inline void sim3_acc_finish(vfloat acc[SIM3_LANE_BANKS][SIM3_NSUM],
-                                   __global float *restrict result)
-{
-    for (int k = 0; k < SIM3_NSUM; ++k) {
-        vfloat s = acc[0][k];
-        for (int b = 1; b < SIM3_LANE_BANKS; ++b) s += acc[b][k];
-        float lanes[LSD_VEC];
-        VSTORE(s, lanes);
-        float total = lanes[0];
-        for (int l = 1; l < LSD_VEC; ++l) total += lanes[l];
-        result[(size_t)LSD_CU_ID * SIM3_NSUM + k] = total;
-    }
-}
-
 #ifndef LSD_FUNCTIONS_ONLY
 STAGE_KERNEL void sim3_accumulate(const uint n_blk, __global float *restrict result,
                                   __global uchar *restrict flags
                                   CH_IN(ch_residual_to_accumulate, sim3_term))
 {
     CH_OPEN(ch_residual_to_accumulate);
-    vfloat acc[SIM3_LANE_BANKS][SIM3_NSUM] REGISTER_ARRAY;
-    sim3_acc_clear(acc);
-    const size_t base = (size_t)LSD_CU_ID * n_blk;
-    PIPELINE_LOOP
-    for (uint i = 0; i < n_blk; ++i) {
-        sim3_term t;
-        CH_READ(ch_residual_to_accumulate, t);
-        sim3_acc_add(acc[i % SIM3_LANE_BANKS], t);
-        VSTORE(VCONVERT(uchar, t.flags), flags + (base + i) * SIM3_UNROLL);
-    }
-    sim3_acc_finish(acc, result);
+    LSD_BANKED_REDUCE(sim3_term, CH_READ(ch_residual_to_accumulate, t), sim3_acc_add);
     CH_CLOSE_READ(ch_residual_to_accumulate);
 }
 #endif

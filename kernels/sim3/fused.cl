@@ -16,6 +16,29 @@
 #include "sim3/residual.cl"
 #include "sim3/accumulate.cl"
 
+/* Block `block` of the keypoint buffers through the five stage functions before the sums. */
+static inline void sim3_fused_block(__global const float *restrict kp_xyzd,
+                                    __global const float *restrict kp_iv,
+                                    __global const float *restrict kp_grad, const size_t block,
+                                    const lsd_pose T, const sim3_roll Q, const lsd_camera cam,
+                                    __global const track_pixel *restrict frame,
+                                    __global const float *restrict tgt_idepth,
+                                    __global const float *restrict tgt_var, sim3_term *t)
+{
+    track_point p;
+    sim3_attr a;
+    track_uv uv;
+    track_warped w;
+    track_sample s;
+    sim3_target d;
+    sim3_read_block(kp_xyzd + block * 4 * SIM3_UNROLL, kp_iv + block * 2 * SIM3_UNROLL,
+                    kp_grad + block * 2 * SIM3_UNROLL, &p, &a);
+    track_project_block(p, T, cam, &uv, &w);
+    track_interp_block(frame, cam.width, uv, &s);
+    sim3_depth_block(tgt_idepth, tgt_var, cam.width, uv, &d);
+    sim3_residual_block(a, w, s, d, T, Q, cam, t);
+}
+
 STAGE_KERNEL void sim3_fused(const uint n_blk, __global const float *restrict kp_xyzd,
                              __global const float *restrict kp_iv,
                              __global const float *restrict kp_grad, const lsd_pose T,
@@ -25,27 +48,8 @@ STAGE_KERNEL void sim3_fused(const uint n_blk, __global const float *restrict kp
                              __global const float *restrict tgt_var,
                              __global float *restrict result, __global uchar *restrict flags)
 {
-    vfloat acc[SIM3_LANE_BANKS][SIM3_NSUM] REGISTER_ARRAY;
-    sim3_acc_clear(acc);
-    const size_t base = (size_t)LSD_CU_ID * n_blk;
-    PIPELINE_LOOP
-    for (uint i = 0; i < n_blk; ++i) {
-        track_point p;
-        sim3_attr a;
-        track_uv uv;
-        track_warped w;
-        track_sample s;
-        sim3_target d;
-        sim3_term t;
-        sim3_read_block(kp_xyzd + (base + i) * 4 * SIM3_UNROLL,
-                        kp_iv + (base + i) * 2 * SIM3_UNROLL,
-                        kp_grad + (base + i) * 2 * SIM3_UNROLL, &p, &a);
-        track_project_block(p, T, cam, &uv, &w);
-        track_interp_block(frame, cam.width, uv, &s);
-        sim3_depth_block(tgt_idepth, tgt_var, cam.width, uv, &d);
-        sim3_residual_block(a, w, s, d, T, Q, cam, &t);
-        sim3_acc_add(acc[i % SIM3_LANE_BANKS], t);
-        VSTORE(VCONVERT(uchar, t.flags), flags + (base + i) * SIM3_UNROLL);
-    }
-    sim3_acc_finish(acc, result);
+    LSD_BANKED_REDUCE(sim3_term,
+                      sim3_fused_block(kp_xyzd, kp_iv, kp_grad, base + i, T, Q, cam, frame,
+                                       tgt_idepth, tgt_var, &t),
+                      sim3_acc_add);
 }

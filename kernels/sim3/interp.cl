@@ -19,17 +19,6 @@ STAGE_KERNEL void sim3_interp(const uint n_blk, __global const track_pixel *rest
                               CH_IN(ch_project_to_interp, track_uv)
                               CH_OUT(ch_interp_to_residual, track_sample))
 {
-    CH_OPEN(ch_project_to_interp);
-    CH_OPEN(ch_interp_to_residual);
-    PIPELINE_LOOP
-    for (uint i = 0; i < n_blk; ++i) {
-        track_uv uv;
-        track_sample s;
-        CH_READ(ch_project_to_interp, uv);
-        track_interp_block(frame, width, uv, &s);
-        CH_WRITE(ch_interp_to_residual, s);
-    }
-    CH_CLOSE_READ(ch_project_to_interp);
-    CH_CLOSE_WRITE(ch_interp_to_residual);
+    TRACK_INTERP_STAGE(CH_READ(ch_project_to_interp, uv), CH_WRITE(ch_interp_to_residual, s));
 }
 #endif

@@ -7,13 +7,10 @@
  * and the sums A += w J J^T (21 unique entries), g += w r J, err += w r^2, usage, in-bounds,
  * good and bad counts.
  *
- * Banks: every sum is spread over TRACK_BANKS partial sums to hide the adder latency: lane l of
- * block i adds into bank (i mod TRACK_LANE_BANKS) * TRACK_UNROLL + l. At the end the banks are
- * combined once, in a fixed order (the lane-bank sets in order, then the lanes in order), so the
- * result never depends on timing.
- *
- * This stage is the pipeline's sink: it writes the per-compute-unit sums and the per-keypoint
- * flags to memory.
+ * Banks: every sum is spread over TRACK_BANKS partial sums to hide the adder latency, combined
+ * once at the end in a fixed order (the banked accumulator of kernels/common/banked.h, with
+ * TRACK_NSUM sums and TRACK_LANE_BANKS lane-bank sets). This stage is the pipeline's sink: it
+ * writes the per-compute-unit sums and the per-keypoint flags to memory.
  *
  * Channels  : ch_residual_to_accumulate (track_term) in, n_blk blocks per compute unit
  * Memory out: result[cu * TRACK_NSUM + k], k = 0..20 A (row-major upper triangle), 21..26 g,
@@ -24,6 +21,9 @@
  * Parameters: TRACK_BANKS, TRACK_UNROLL, TRACK_CU
  */
 #include "tracking/channels.h"
+#define LSD_BANKED_NSUM TRACK_NSUM
+#define LSD_BANKED_LANE_BANKS TRACK_LANE_BANKS
+#include "common/banked.h"
 
 static inline void track_jacobian(const track_term t, vfloat J[6])
 {
@@ -36,14 +36,6 @@ static inline void track_jacobian(const track_term t, vfloat J[6])
     J[3] = -(nx * ny) * t.gx - (1.0f + ny * ny) * t.gy;
     J[4] = (1.0f + nx * nx) * t.gx + (nx * ny) * t.gy;
     J[5] = -ny * t.gx + nx * t.gy;
-}
-
-static inline void track_acc_clear(vfloat acc[TRACK_LANE_BANKS][TRACK_NSUM])
-{
-    for (int b = 0; b < TRACK_LANE_BANKS; ++b) {
-        UNROLL_LOOP(TRACK_NSUM)
-        for (int k = 0; k < TRACK_NSUM; ++k) acc[b][k] = (vfloat)0.0f;
-    }
 }
 
 /* Add one block into one lane-bank set. Out-of-bounds lanes add exact zeros. */
@@ -74,38 +66,13 @@ static inline void track_acc_add(vfloat bank[TRACK_NSUM], const track_term t)
     bank[31] += VSEL(zero, one, inb & ~good);
 }
 
-/* Combine the banks in a fixed order and write this compute unit's sums. */
-static inline void track_acc_finish(vfloat acc[TRACK_LANE_BANKS][TRACK_NSUM],
-                                    __global float *restrict result)
-{
-    for (int k = 0; k < TRACK_NSUM; ++k) {
-        vfloat s = acc[0][k];
-        for (int b = 1; b < TRACK_LANE_BANKS; ++b) s += acc[b][k];
-        float lanes[LSD_VEC];
-        VSTORE(s, lanes);
-        float total = lanes[0];
-        for (int l = 1; l < LSD_VEC; ++l) total += lanes[l];
-        result[(size_t)LSD_CU_ID * TRACK_NSUM + k] = total;
-    }
-}
-
 #ifndef LSD_FUNCTIONS_ONLY
 STAGE_KERNEL void track_accumulate(const uint n_blk, __global float *restrict result,
                                    __global uchar *restrict flags
                                    CH_IN(ch_residual_to_accumulate, track_term))
 {
     CH_OPEN(ch_residual_to_accumulate);
-    vfloat acc[TRACK_LANE_BANKS][TRACK_NSUM] REGISTER_ARRAY;
-    track_acc_clear(acc);
-    const size_t base = (size_t)LSD_CU_ID * n_blk;
-    PIPELINE_LOOP
-    for (uint i = 0; i < n_blk; ++i) {
-        track_term t;
-        CH_READ(ch_residual_to_accumulate, t);
-        track_acc_add(acc[i % TRACK_LANE_BANKS], t);
-        VSTORE(VCONVERT(uchar, t.flags), flags + (base + i) * TRACK_UNROLL);
-    }
-    track_acc_finish(acc, result);
+    LSD_BANKED_REDUCE(track_term, CH_READ(ch_residual_to_accumulate, t), track_acc_add);
     CH_CLOSE_READ(ch_residual_to_accumulate);
 }
 #endif

@@ -15,30 +15,29 @@
 #include "tracking/residual.cl"
 #include "tracking/accumulate.cl"
 
+/* Block `block` of the keypoint buffers through the four stage functions before the sums. */
+static inline void track_fused_block(__global const float *restrict kp_xyzd,
+                                     __global const float *restrict kp_iv, const size_t block,
+                                     const lsd_pose T, const lsd_camera cam,
+                                     __global const track_pixel *restrict frame, track_term *t)
+{
+    track_point p;
+    track_attr a;
+    track_uv uv;
+    track_warped w;
+    track_sample s;
+    track_read_block(kp_xyzd + block * 4 * TRACK_UNROLL, kp_iv + block * 2 * TRACK_UNROLL, &p, &a);
+    track_project_block(p, T, cam, &uv, &w);
+    track_interp_block(frame, cam.width, uv, &s);
+    track_residual_block(a, w, s, T, cam, t);
+}
+
 STAGE_KERNEL void track_fused(__global const float *restrict kp_xyzd,
                               __global const float *restrict kp_iv, const uint n_blk,
                               const lsd_pose T, const lsd_camera cam,
                               __global const track_pixel *restrict frame,
                               __global float *restrict result, __global uchar *restrict flags)
 {
-    vfloat acc[TRACK_LANE_BANKS][TRACK_NSUM] REGISTER_ARRAY;
-    track_acc_clear(acc);
-    const size_t base = (size_t)LSD_CU_ID * n_blk;
-    PIPELINE_LOOP
-    for (uint i = 0; i < n_blk; ++i) {
-        track_point p;
-        track_attr a;
-        track_uv uv;
-        track_warped w;
-        track_sample s;
-        track_term t;
-        track_read_block(kp_xyzd + (base + i) * 4 * TRACK_UNROLL,
-                         kp_iv + (base + i) * 2 * TRACK_UNROLL, &p, &a);
-        track_project_block(p, T, cam, &uv, &w);
-        track_interp_block(frame, cam.width, uv, &s);
-        track_residual_block(a, w, s, T, cam, &t);
-        track_acc_add(acc[i % TRACK_LANE_BANKS], t);
-        VSTORE(VCONVERT(uchar, t.flags), flags + (base + i) * TRACK_UNROLL);
-    }
-    track_acc_finish(acc, result);
+    LSD_BANKED_REDUCE(track_term, track_fused_block(kp_xyzd, kp_iv, base + i, T, cam, frame, &t),
+                      track_acc_add);
 }

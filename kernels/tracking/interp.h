@@ -6,6 +6,12 @@
  * the element types and the vector layer: the includer's params header sets TRACK_UNROLL,
  * TRACK_FIXED_POINT and TRACK_GATHER (kernels/sim3/params.h maps its SIM3_* values onto them).
  * The formulas and the layout are documented in kernels/tracking/interp.cl.
+ *
+ * TRACK_INTERP_STAGE(READ_UV, WRITE_S) is the whole body of an interp stage kernel with
+ * arguments n_blk, frame and width: ch_project_to_interp (track_uv) in, ch_interp_to_residual
+ * (track_sample) out, n_blk blocks per compute unit (both pipelines name these channels alike).
+ * READ_UV and WRITE_S are the stage's channel operations on `uv` and `s`, spelt in the stage file
+ * (as MAP_WINDOW_STAGE's, kernels/mapping/window.h) so that the backend tests see them there.
  */
 #ifndef LSD_TRACKING_INTERP_H
 #define LSD_TRACKING_INTERP_H
@@ -104,5 +110,19 @@ static inline void track_interp_block(__global const track_pixel *restrict frame
 #endif
     s->valid = uv.valid;
 }
+
+#define TRACK_INTERP_STAGE(READ_UV, WRITE_S)                                                       \
+    CH_OPEN(ch_project_to_interp);                                                                 \
+    CH_OPEN(ch_interp_to_residual);                                                                \
+    PIPELINE_LOOP                                                                                  \
+    for (uint i = 0; i < n_blk; ++i) {                                                             \
+        track_uv uv;                                                                               \
+        track_sample s;                                                                            \
+        READ_UV;                                                                                   \
+        track_interp_block(frame, width, uv, &s);                                                  \
+        WRITE_S;                                                                                   \
+    }                                                                                              \
+    CH_CLOSE_READ(ch_project_to_interp);                                                           \
+    CH_CLOSE_WRITE(ch_interp_to_residual)
 
 #endif /* LSD_TRACKING_INTERP_H */
