@@ -10,7 +10,6 @@ its kernel sources: the CHANNEL() declarations and the CH_IN / CH_OUT of every s
 """
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +21,7 @@ from lsdflow.channels import HOST, Channel, ChannelGraph, Fifos
 from lsdflow.errors import ChannelError, DeviceError
 from lsdflow.opencl import Runtime
 from lsdflow.stage import StageLauncher
+from kernel_sources import check_declarations, check_launcher, check_signatures
 from lsdflow.tracking.pipeline import CHANNELS, stage_graph, tracking_graph
 from lsdflow.tracking.accumulate import TrackAccumulate
 from lsdflow.tracking.interp import TrackInterp
@@ -345,67 +345,16 @@ def test_status_slots_follow_the_declaration_order_two_counters_per_compute_unit
 
 
 # ------------------------------------------------ tracking: host graph vs kernel sources ---
-def strip_comments(text: str) -> str:
-    return re.sub(r"//[^\n]*", "", re.sub(r"/\*.*?\*/", "", text, flags=re.S))
-
-
-def declared_channels(header: Path) -> list[tuple[str, str, int]]:
-    """(name, element struct, depth) of every CHANNEL(...) in a header, in order."""
-    text = strip_comments(header.read_text())
-    return [(n, t, int(d)) for n, t, d in
-            re.findall(r"\bCHANNEL\(\s*(\w+)\s*,\s*(\w+)\s*,\s*(\d+)\s*\)", text)]
-
-
-def stage_signatures(directory: Path) -> dict[str, list[tuple[str, str, str]]]:
-    """kernel -> [(IN|OUT, channel, element struct)] in signature order, for every STAGE_KERNEL."""
-    out: dict[str, list[tuple[str, str, str]]] = {}
-    for path in sorted(directory.glob("*.cl")):
-        text = strip_comments(path.read_text())
-        for m in re.finditer(r"\bSTAGE_KERNEL\s+void\s+(\w+)\s*\(", text):
-            depth, i = 1, m.end()
-            while depth:
-                depth += {"(": 1, ")": -1}.get(text[i], 0)
-                i += 1
-            params = text[m.end():i - 1]
-            out[m.group(1)] = re.findall(r"\bCH_(IN|OUT)\(\s*(\w+)\s*,\s*(\w+)\s*\)", params)
-    return out
-
-
-def test_tracking_channels_match_the_channel_declarations_exactly():
-    declared = declared_channels(KERNEL_DIR / "tracking" / "channels.h")
-    assert declared == [(n, elem, depth) for n, _p, _c, elem, depth in CHANNELS]
-
-
-def test_tracking_graph_carries_the_declared_order_and_depths():
-    declared = declared_channels(KERNEL_DIR / "tracking" / "channels.h")
-    g = tracking_graph(compute_units=2, unroll=16)
-    assert g.order == [n for n, _e, _d in declared]
-    assert [g[n].depth for n in g.order] == [d for _n, _e, d in declared]
+def test_tracking_channels_match_the_channel_declarations_in_order_with_their_depths():
+    check_declarations(KERNEL_DIR / "tracking" / "channels.h", CHANNELS,
+                       tracking_graph(compute_units=2, unroll=16))
 
 
 def test_tracking_stage_signatures_match_the_graph_producers_and_consumers():
-    sigs = stage_signatures(KERNEL_DIR / "tracking")
-    expected: dict[str, set] = {}
-    for name, producer, consumer, elem, _depth in CHANNELS:
-        expected.setdefault(producer, set()).add(("OUT", name, elem))
-        expected.setdefault(consumer, set()).add(("IN", name, elem))
-    actual = {k: set(v) for k, v in sigs.items() if v}
-    assert actual == expected
+    check_signatures(KERNEL_DIR / "tracking", CHANNELS)
 
 
 @pytest.mark.parametrize("launcher", TRACKING_LAUNCHERS, ids=lambda c: c.__name__)
-def test_tracking_launcher_names_its_channels_in_signature_order(launcher):
-    """check_stage compares sets; the bound argument positions need the signature order too."""
-    sig = stage_signatures(KERNEL_DIR / "tracking")[launcher.kernel_name]
-    assert list(launcher.inputs) + list(launcher.outputs) == [n for _d, n, _e in sig]
-    assert all(d == "IN" for d, _n, _e in sig[:len(launcher.inputs)])
-
-
-@pytest.mark.parametrize("launcher", TRACKING_LAUNCHERS, ids=lambda c: c.__name__)
-def test_tracking_stage_graph_puts_the_host_at_every_other_end(launcher):
-    stage = launcher.kernel_name
-    g = stage_graph(stage, compute_units=2, unroll=4)
-    g.check_stage(stage, launcher.inputs, launcher.outputs)
-    assert set(g.order) == set(launcher.inputs) | set(launcher.outputs)
-    for c in g.channels.values():
-        assert {c.producer, c.consumer} == {stage, HOST}
+def test_tracking_launcher_names_its_channels_in_order_and_its_stage_graph_has_the_host_around(
+        launcher):
+    check_launcher(KERNEL_DIR / "tracking", launcher, stage_graph)

@@ -1,6 +1,6 @@
 """Launcher of Sim(3) stage 6, the 7x7 banked accumulator (kernels/sim3/accumulate.cl).
 
-Reference: host/reference/sim3/accumulate.py. Test: tests/sim3/test_stages.py.
+Reference: host/reference/sim3/accumulate.py. Test: tests/sim3/test_accumulate.py.
 """
 from __future__ import annotations
 

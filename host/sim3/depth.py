@@ -1,6 +1,6 @@
 """Launcher of Sim(3) stage 4, target inverse-depth fetch (kernels/sim3/depth.cl).
 
-Reference: host/reference/sim3/depth.py. Test: tests/sim3/test_stages.py.
+Reference: host/reference/sim3/depth.py. Test: tests/sim3/test_depth.py.
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Launcher of Sim(3) stage 3, frame-cache interpolation (kernels/sim3/interp.cl).
 
-Reference: host/reference/sim3/interp.py. Test: tests/sim3/test_stages.py.
+Reference: host/reference/sim3/interp.py. Test: tests/sim3/test_interp.py.
 """
 from __future__ import annotations
 

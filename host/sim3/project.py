@@ -1,6 +1,6 @@
 """Launcher of Sim(3) stage 2, projection with scale (kernels/sim3/project.cl).
 
-Reference: host/reference/sim3/project.py. Test: tests/sim3/test_stages.py.
+Reference: host/reference/sim3/project.py. Test: tests/sim3/test_project.py.
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Launcher of Sim(3) stage 1, keypoint read (kernels/sim3/read.cl).
 
-Reference: host/reference/sim3/read.py. Test: tests/sim3/test_stages.py.
+Reference: host/reference/sim3/read.py. Test: tests/sim3/test_read.py.
 """
 from __future__ import annotations
 

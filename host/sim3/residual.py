@@ -1,6 +1,6 @@
 """Launcher of Sim(3) stage 5, residuals and Sim(3) weights (kernels/sim3/residual.cl).
 
-Reference: host/reference/sim3/residual.py. Test: tests/sim3/test_stages.py.
+Reference: host/reference/sim3/residual.py. Test: tests/sim3/test_residual.py.
 """
 from __future__ import annotations
 

@@ -6,9 +6,13 @@
   with holes (var <= 0) and the reference keyframe's keypoints with their gradients. Keypoints
   include the edge cases of the tracking tests (outside the image, behind the camera, NaN / inf,
   idepth-0 padding) so every rejection path runs.
-* :func:`run_stage`: one stage kernel alone, the host standing in for its neighbours.
-* :func:`assert_bytes_equal`: the project's standard on PoCL, bytes equal, with a message that
-  names the first differing elements.
+* :func:`run_stage`: one stage kernel alone, the host standing in for its neighbours
+  (tests/stage_harness.py).
+* :func:`assert_bytes_equal`: the project's standard on PoCL, bits equal, with a message that
+  names the first differing elements (tests/bitexact.py).
+* ``case``, :func:`run_case_stage`, :func:`check_case_outputs`: what the per-stage tests
+  (test_read.py ... test_accumulate.py) share: a design point of :data:`STAGE_SETTINGS` with the
+  reference chain's channel contents, one stage run on it, its outputs held to the chain's.
 
 Conventions as in the kernels: the estimate S = (s, R, t) maps reference-keyframe coordinates to
 target coordinates, p' = s R p + t, and is passed as float32 (s R, t) plus the roll block Q.
@@ -26,9 +30,13 @@ import pytest
 from lsdflow.camera import Camera
 from lsdflow.lie import so3_exp
 from lsdflow.opencl import Runtime
+from lsdflow.reference.sim3 import chain
 from lsdflow.sim3.params import SIM3_PARAMS
 from lsdflow.sim3.pipeline import CHANNELS, Sim3Pipeline, blocks_per_cu, stage_graph
-from lsdflow.sim3.types import from_blocks, to_blocks
+from lsdflow.sim3.types import TYPES
+
+import stage_harness
+from bitexact import assert_bitexact
 
 CHANNEL_STRUCT = {name: struct for name, _, _, struct, _ in CHANNELS}
 
@@ -180,48 +188,52 @@ def device_buffer(runtime: Runtime, a: np.ndarray) -> cl.Buffer:
 def run_stage(runtime: Runtime, launcher_cls, program: cl.Program, compute_units: int,
               unroll: int, n_blk: int, inputs: Mapping[str, np.ndarray],
               args: Mapping[str, object]) -> dict[str, np.ndarray]:
-    """Run one stage kernel alone; return its output channels as per-point arrays (all slots)."""
-    q = runtime.queue
-    graph = stage_graph(launcher_cls.kernel_name, compute_units, unroll)
-    fifos = graph.allocate(runtime.context, n_blk)
-    launcher = launcher_cls(program, fifos)
-    fifos.reset(q)
-    for name in launcher_cls.inputs:
-        blocks = to_blocks(inputs[name], CHANNEL_STRUCT[name], unroll)
-        assert len(blocks) == compute_units * n_blk, name
-        fifos.host_write(q, name, [blocks[c * n_blk:(c + 1) * n_blk] for c in range(compute_units)])
-    launcher(q, compute_units, n_blk=np.uint32(n_blk), **args)
-    outputs = {}
-    for name in launcher_cls.outputs:
-        per_cu = fifos.host_read(q, name)
-        outputs[name] = from_blocks(np.concatenate(per_cu), CHANNEL_STRUCT[name], unroll)
-    fifos.fetch_status(q)
-    fifos.check()
-    return outputs
+    """Run one stage kernel alone; return its output channels as per-point arrays (all slots)
+    (tests/stage_harness.py)."""
+    return stage_harness.run_stage(runtime, launcher_cls, program, compute_units, unroll, n_blk,
+                                   inputs, args, stage_graph=stage_graph, types=TYPES,
+                                   structs=CHANNEL_STRUCT)
 
 
 def assert_bytes_equal(actual: np.ndarray, expected: np.ndarray, what: str) -> None:
-    """Byte-for-byte equality (so -0 != +0 and NaN payloads count); names the first differences."""
-    a, e = np.ascontiguousarray(actual), np.ascontiguousarray(expected)
-    assert a.dtype == e.dtype and a.shape == e.shape, (
-        f"{what}: {a.dtype}{a.shape} != expected {e.dtype}{e.shape}")
-    if a.tobytes() == e.tobytes():
-        return
-    rows = []
-    if a.dtype.names:
-        for f in a.dtype.names:
-            fa, fe = np.ascontiguousarray(a[f]), np.ascontiguousarray(e[f])
-            bad = [i for i in range(len(fa)) if fa[i].tobytes() != fe[i].tobytes()]
-            for i in bad[:4]:
-                rows.append(f"  {f}[{i}]: actual {fa[i]!r} expected {fe[i]!r}")
-            if bad:
-                rows.append(f"  {f}: {len(bad)} of {len(fa)} differ")
-    else:
-        fa, fe = a.reshape(-1), e.reshape(-1)
-        bad = [i for i in range(len(fa)) if fa[i].tobytes() != fe[i].tobytes()]
-        rows = [f"  [{i}]: actual {fa[i]!r} expected {fe[i]!r}" for i in bad[:8]]
-        rows.append(f"  {len(bad)} of {len(fa)} differ")
-    raise AssertionError(f"{what}: bytes differ\n" + "\n".join(rows))
+    """Bit-for-bit equality (so -0 != +0 and NaN payloads count); names the first differences
+    (tests/bitexact.py)."""
+    assert_bitexact(actual, expected, what)
+
+
+# --------------------------------------------------------------------------- stage tests ----
+#: (CU, UNROLL, BANKS, FIXED_POINT, GATHER) of the per-stage tests (tests/sim3/test_<stage>.py):
+#: scalar float frame / wide fixed-point with gathers
+STAGE_SETTINGS = [(1, 1, 1, 0, 0), (2, 16, 32, 1, 1)]
+
+
+@pytest.fixture(scope="session", params=STAGE_SETTINGS, ids=setting_id)
+def case(request, runtime, scene):
+    """One stage-test design point: the reference chain's channel contents for every slot
+    (keypoints, edge cases and padding), its inputs and the built pipeline program."""
+    setting = request.param
+    cu, unroll, banks, fp, _ = setting
+    xyzd, iv, grad, n_blk = padded_keypoints(scene, cu, unroll)
+    sR, t, Q = kernel_args(*estimate())
+    pixels = frame_pixels(scene.tgt_image, bool(fp))
+    ref = chain(xyzd, iv, grad, pixels, scene.tgt_idepth, scene.tgt_var, sR, t, Q, scene.camera,
+                bool(fp))
+    program = runtime.program("sim3/pipeline.cl", defines_of(setting))
+    return dict(setting=setting, cu=cu, unroll=unroll, banks=banks, n_blk=n_blk, ref=ref,
+                program=program, xyzd=xyzd, iv=iv, grad=grad, pixels=pixels, sR=sR, t=t, Q=Q)
+
+
+def run_case_stage(runtime: Runtime, case: dict, launcher, args: Mapping[str, object]) -> dict:
+    """``launcher``'s stage alone on ``case``, its inputs the reference chain's channels."""
+    inputs = {name: case["ref"][name] for name in launcher.inputs}
+    return run_stage(runtime, launcher, case["program"], case["cu"], case["unroll"], case["n_blk"],
+                     inputs, args)
+
+
+def check_case_outputs(out: dict, case: dict, launcher) -> None:
+    """Every output channel of ``launcher`` byte for byte the reference chain's."""
+    for name in launcher.outputs:
+        assert_bytes_equal(out[name], case["ref"][name], name)
 
 
 @pytest.fixture(scope="session")

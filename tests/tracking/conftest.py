@@ -43,11 +43,12 @@ from lsdflow.reference.tracking import (track_accumulate, track_interp, track_pr
 from lsdflow.reference.tracking.accumulate import track_jacobian
 from lsdflow.tracking.params import TRACKING_PARAMS
 from lsdflow.tracking.pipeline import CHANNELS, blocks_per_cu, stage_graph
-from lsdflow.tracking.types import NSUM, TRIU, from_blocks, to_blocks
+from lsdflow.tracking.types import NSUM, TRIU, TYPES
 
+import stage_harness
 from bitexact import assert_bitexact
 
-#: channel name -> element struct name (for from_blocks)
+#: channel name -> element struct name (for the block conversions of run_stage)
 CHANNEL_STRUCT = {name: struct for name, _, _, struct, _ in CHANNELS}
 
 #: unit roundoff of float32 (half an ulp of 1)
@@ -222,24 +223,9 @@ def run_stage(runtime: Runtime, launcher_cls, program: cl.Program, compute_units
     are the ordinary kernel arguments other than ``n_blk``. Raises ChannelError (via
     ``Fifos.check``) if the kernel read or wrote a different number of blocks than it should.
     """
-    q = runtime.queue
-    graph = stage_graph(launcher_cls.kernel_name, compute_units, unroll)
-    fifos = graph.allocate(runtime.context, n_blk)
-    launcher = launcher_cls(program, fifos)
-    fifos.reset(q)
-    for name in launcher_cls.inputs:
-        blocks = to_blocks(inputs[name], unroll)
-        if len(blocks) != compute_units * n_blk:
-            raise ValueError(f"{name}: {len(blocks)} blocks, expected {compute_units * n_blk}")
-        fifos.host_write(q, name, [blocks[c * n_blk:(c + 1) * n_blk] for c in range(compute_units)])
-    launcher(q, compute_units, n_blk=np.uint32(n_blk), **args)
-    outputs = {}
-    for name in launcher_cls.outputs:
-        per_cu = fifos.host_read(q, name)
-        outputs[name] = from_blocks(np.concatenate(per_cu), CHANNEL_STRUCT[name], unroll)
-    fifos.fetch_status(q)
-    fifos.check()
-    return outputs
+    return stage_harness.run_stage(runtime, launcher_cls, program, compute_units, unroll, n_blk,
+                                   inputs, args, stage_graph=stage_graph, types=TYPES,
+                                   structs=CHANNEL_STRUCT)
 
 
 # ------------------------------------------------------------------------------ assertions ----
