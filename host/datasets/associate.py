@@ -74,3 +74,16 @@ def partners(stamps_a: np.ndarray, stamps_b: np.ndarray, max_dt: float = MAX_DT)
     out = np.full(np.asarray(stamps_a).size, -1, dtype=np.int64)
     out[pairs[:, 0]] = pairs[:, 1]
     return out
+
+
+def poses_at(stamps: np.ndarray, gt_stamps: np.ndarray, gt_poses: np.ndarray,
+             max_dt: float = MAX_DT) -> np.ndarray:
+    """The ground-truth pose (``gt_poses`` rows, one per ``gt_stamps`` entry) associated with
+    each of ``stamps`` by :func:`partners`: ``(N, 7)``, NaN rows where none is within
+    ``max_dt``."""
+    q = np.asarray(stamps, dtype=np.float64).reshape(-1)
+    out = np.full((q.size, 7), np.nan)
+    match = partners(q, gt_stamps, max_dt)
+    ok = match >= 0
+    out[ok] = gt_poses[match[ok]]
+    return out

@@ -36,6 +36,7 @@ import numpy as np
 from lsdflow.camera import Camera, Undistorter, load_calibration, preset
 from lsdflow.datasets.folder import ImageSequence, check_increasing
 from lsdflow.datasets.groundtruth_files import GroundTruth, _nanoseconds
+from lsdflow.datasets.sequence import existing_path
 from lsdflow.errors import CalibrationError, InputError
 from lsdflow.imageio import read_image
 
@@ -293,9 +294,7 @@ class EurocSequence(ImageSequence):
         groundtruth: str | os.PathLike | None = None,
         cam: str = "cam0",
     ) -> None:
-        self.path = Path(path)
-        if not self.path.is_dir():
-            raise InputError(f"sequence folder {self.path} does not exist")
+        self.path = existing_path(path)
         mav0 = _mav0(self.path)
         cam_dir = mav0 / cam
         data_csv = cam_dir / "data.csv"

@@ -35,6 +35,7 @@ from lsdflow.datasets.associate import MAX_DT
 from lsdflow.datasets.frame import Frame, make_frame, to_grey_u8
 from lsdflow.datasets.groundtruth_files import GroundTruth
 from lsdflow.datasets.photometric import PhotometricCalibration
+from lsdflow.datasets.sequence import FrameSequence, existing_path
 from lsdflow.datasets.tum import resolve_calibration
 from lsdflow.errors import InputError
 from lsdflow.imageio import read_image
@@ -128,7 +129,7 @@ def read_times(path: Path, count: int | None = None) -> np.ndarray:
     return out
 
 
-class ImageSequence:
+class ImageSequence(FrameSequence):
     """The :class:`~lsdflow.datasets.SequenceReader` interface on top of ``_read_raw(i)``.
 
     Subclasses set up their lists and call :meth:`_setup` at the end of their constructor, which
@@ -180,15 +181,9 @@ class ImageSequence:
         else:
             self._gt = own_groundtruth() if own_groundtruth is not None else None
 
-    # -- basic interface ------------------------------------------------------------------------
-    def __len__(self) -> int:
-        return int(self._stamps.size)
-
+    # -- basic interface (len, iteration, timestamps, camera, undistorter: FrameSequence) -------
     def __getitem__(self, i: int) -> Frame:
-        n = len(self)
-        if not -n <= i < n:
-            raise IndexError(f"frame {i} out of range (sequence has {n} frames)")
-        i %= n
+        i = self._index(i)
         name = self._frame_name(i)
         grey = to_grey_u8(self._read_raw(i), name)
         t = float(self._stamps[i])
@@ -196,23 +191,6 @@ class ImageSequence:
             return make_frame(i, t, grey, self._undistorter, name)
         image = self._undistorter(self._photometric(grey, name), name=name).astype(np.float32)
         return Frame(i, t, image, self._undistorter.camera, None, name)
-
-    def __iter__(self):
-        return (self[i] for i in range(len(self)))
-
-    @property
-    def timestamps(self) -> np.ndarray:
-        """Frame timestamps (seconds, float64), one per frame."""
-        return self._stamps.copy()
-
-    @property
-    def camera(self) -> Camera:
-        """The undistorted pinhole camera of the frames."""
-        return self._undistorter.camera
-
-    @property
-    def undistorter(self) -> Undistorter:
-        return self._undistorter
 
     @property
     def photometric(self) -> PhotometricCalibration | None:
@@ -275,9 +253,7 @@ class ImageFolderSequence(ImageSequence):
         groundtruth: str | os.PathLike | None = None,
         fps: float | None = None,
     ) -> None:
-        self.path = Path(path)
-        if not self.path.is_dir():
-            raise InputError(f"image folder {self.path} does not exist")
+        self.path = existing_path(path, "image folder")
         images_dir = image_folder_of(self.path)
         if images_dir is None:
             raise InputError(

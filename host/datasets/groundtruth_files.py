@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lsdflow.datasets.associate import MAX_DT, partners
+from lsdflow.datasets.associate import MAX_DT, poses_at
 from lsdflow.errors import InputError
 from lsdflow.lie import quat_to_rot, rot_to_quat
 
@@ -263,12 +263,7 @@ class GroundTruth:
     def lookup(self, stamps: np.ndarray, max_dt: float = MAX_DT) -> np.ndarray:
         """The pose associated with each stamp ``(N, 7)``; NaN rows where none is within
         ``max_dt``."""
-        q = np.asarray(stamps, dtype=np.float64).reshape(-1)
-        out = np.full((q.size, 7), np.nan)
-        match = partners(q, self.stamps, max_dt)
-        ok = match >= 0
-        out[ok] = self.poses[match[ok]]
-        return out
+        return poses_at(stamps, self.stamps, self.poses, max_dt)
 
 
 class WithGroundTruth:

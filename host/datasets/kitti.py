@@ -28,6 +28,7 @@ import numpy as np
 
 from lsdflow.camera import Camera, Undistorter, load_calibration, preset
 from lsdflow.datasets.folder import ImageSequence, list_images, read_times
+from lsdflow.datasets.sequence import existing_path
 from lsdflow.errors import CalibrationError, InputError
 from lsdflow.imageio import read_image
 
@@ -99,9 +100,7 @@ class KittiSequence(ImageSequence):
         groundtruth: str | os.PathLike | None = None,
         image: str | None = None,
     ) -> None:
-        self.path = Path(path)
-        if not self.path.is_dir():
-            raise InputError(f"sequence folder {self.path} does not exist")
+        self.path = existing_path(path)
         if image is None:
             image = next((n for n in IMAGE_FOLDERS if (self.path / n).is_dir()), None)
             if image is None:

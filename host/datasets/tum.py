@@ -34,8 +34,9 @@ from lsdflow.camera import (
     load_calibration,
     preset,
 )
-from lsdflow.datasets.associate import MAX_DT, partners
+from lsdflow.datasets.associate import MAX_DT, partners, poses_at
 from lsdflow.datasets.frame import Frame, make_frame
+from lsdflow.datasets.sequence import FrameSequence, existing_path
 from lsdflow.errors import CalibrationError, InputError
 from lsdflow.imageio import read_image
 
@@ -108,7 +109,7 @@ def resolve_calibration(folder: Path, calib: str | os.PathLike | None, camera: s
     )
 
 
-class TumRgbdSequence:
+class TumRgbdSequence(FrameSequence):
     """A TUM RGB-D sequence: ``len()``, ``seq[i] -> Frame``, timestamps, camera, ground truth."""
 
     def __init__(
@@ -119,9 +120,7 @@ class TumRgbdSequence:
         depth_scale: float = 5000.0,
         max_frames: int | None = None,
     ) -> None:
-        self.path = Path(path)
-        if not self.path.is_dir():
-            raise InputError(f"sequence folder {self.path} does not exist")
+        self.path = existing_path(path)
         rgb_list = self.path / "rgb.txt"
         if not rgb_list.is_file():
             raise InputError(f"{self.path} has no rgb.txt (not a TUM RGB-D sequence)")
@@ -161,15 +160,9 @@ class TumRgbdSequence:
             )
         check_pyramid_size(self._undistorter.camera, source=self._undistorter.source)
 
-    # -- basic interface ------------------------------------------------------------------------
-    def __len__(self) -> int:
-        return len(self._rgb)
-
+    # -- basic interface (len, iteration, timestamps, camera, undistorter: FrameSequence) -------
     def __getitem__(self, i: int) -> Frame:
-        n = len(self)
-        if not -n <= i < n:
-            raise IndexError(f"frame {i} out of range (sequence has {n} frames)")
-        i %= n
+        i = self._index(i)
         grey = self._read_grey(i)
         depth_raw = None
         depth_path = self._depth[i]
@@ -192,9 +185,6 @@ class TumRgbdSequence:
             depth_path=str(depth_path),
         )
 
-    def __iter__(self):
-        return (self[i] for i in range(len(self)))
-
     def _read_grey(self, i: int) -> np.ndarray:
         p = self._rgb[i]
         # test first: cv2.imread of a missing file also prints a warning of its own on stderr
@@ -202,20 +192,6 @@ class TumRgbdSequence:
         if img is None:
             raise InputError(f"image {p} (rgb.txt entry {i + 1}) is missing or unreadable")
         return img
-
-    @property
-    def timestamps(self) -> np.ndarray:
-        """Colour-frame timestamps (seconds, float64), one per frame."""
-        return self._stamps.copy()
-
-    @property
-    def camera(self) -> Camera:
-        """The undistorted pinhole camera of the frames."""
-        return self._undistorter.camera
-
-    @property
-    def undistorter(self) -> Undistorter:
-        return self._undistorter
 
     @property
     def has_depth(self) -> np.ndarray:
@@ -257,13 +233,7 @@ class TumRgbdSequence:
     def groundtruth_for(self, stamps: np.ndarray, max_dt: float = MAX_DT) -> np.ndarray:
         """The ground-truth pose associated with each stamp ``(N, 7)`` (the closest one, by
         :mod:`lsdflow.datasets.associate`); NaN rows where none is within ``max_dt``."""
-        gt_t, gt_p = self.groundtruth()
-        q = np.asarray(stamps, dtype=np.float64).reshape(-1)
-        out = np.full((q.size, 7), np.nan)
-        match = partners(q, gt_t, max_dt)
-        ok = match >= 0
-        out[ok] = gt_p[match[ok]]
-        return out
+        return poses_at(stamps, *self.groundtruth(), max_dt)
 
 
 def _all_float(tokens: list[str]) -> bool:

@@ -32,6 +32,7 @@ import numpy as np
 
 from lsdflow.datasets.folder import IMAGE_SUFFIXES, ImageSequence, check_increasing, list_images
 from lsdflow.datasets.photometric import PhotometricCalibration
+from lsdflow.datasets.sequence import existing_path
 from lsdflow.datasets.tum import resolve_calibration
 from lsdflow.errors import InputError
 from lsdflow.imageio import decode_image
@@ -111,9 +112,7 @@ class TumMonoSequence(ImageSequence):
         groundtruth: str | os.PathLike | None = None,
         photometric: bool = True,
     ) -> None:
-        self.path = Path(path)
-        if not self.path.is_dir():
-            raise InputError(f"sequence folder {self.path} does not exist")
+        self.path = existing_path(path)
         times = self.path / "times.txt"
         if not times.is_file():
             raise InputError(f"{self.path} has no times.txt (not a TUM monoVO sequence)")

@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from lsdflow.datasets.folder import ImageSequence, check_fps, check_max_frames
+from lsdflow.datasets.sequence import existing_path
 from lsdflow.datasets.tum import resolve_calibration
 from lsdflow.errors import InputError
 
@@ -49,9 +50,7 @@ class VideoSequence(ImageSequence):
         groundtruth: str | os.PathLike | None = None,
         fps: float | None = None,
     ) -> None:
-        self.path = Path(path)
-        if not self.path.is_file():
-            raise InputError(f"video file {self.path} does not exist")
+        self.path = existing_path(path, "video file", file=True)
         check_max_frames(max_frames)
         fps = check_fps(fps)
         self.fps = fps
