@@ -344,7 +344,7 @@ def main(argv: list[str] | None = None) -> int:
             check_copy_is_imported(args.python, copy, env)
             print(f"mutation check: {len(chosen)} of {len(mutations)} mutations, copy in {copy}",
                   flush=True)
-            files = sorted({t for m in chosen for t in m.tests})
+            files = sorted({t for m in chosen for t in m.tests + (m.also if args.also else [])})
             if not args.no_baseline:
                 t0 = time.monotonic()
                 rc, out = pytest(args.python, copy, env, files, args.timeout * 4, stop_first=False)
