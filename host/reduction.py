@@ -196,8 +196,9 @@ class ReductionPipeline:
     #: the stage launchers of the dataflow variant, in enqueue order, and the fused one
     launchers: ClassVar[tuple[type[StageLauncher], ...]]
     fused_launcher: ClassVar[type[StageLauncher]]
-    #: (compute_units, unroll) -> the dataflow variant's channel graph (a staticmethod)
-    make_graph: Callable[[int, int], ChannelGraph]
+    #: the channel rows of ``{folder}/channels.h`` and the element dtypes they name
+    channels: ClassVar[Sequence[ChannelRow]]
+    types: ClassVar[ElementTypes]
 
     def __init__(self, runtime: Runtime, params: Mapping[str, Any] | None = None):
         self.rt = runtime
@@ -211,7 +212,7 @@ class ReductionPipeline:
         defines = self.table.defines(self.params)
         if self.variant == "dataflow":
             self.program = runtime.program(f"{self.folder}/pipeline.cl", defines)
-            self.graph = self.make_graph(self.compute_units, self.unroll)
+            self.graph = self.channel_graph(self.compute_units, self.unroll)
         else:
             self.program = runtime.program(f"{self.folder}/fused.cl", defines)
             self.graph = None
@@ -224,6 +225,18 @@ class ReductionPipeline:
         self.flags: cl.Buffer | None = None
         self._bound: tuple | None = None
         self._last_kps: BlockedKeypoints | None = None
+
+    @classmethod
+    def channel_graph(cls, compute_units: int, unroll: int) -> ChannelGraph:
+        """The channels of ``{folder}/pipeline.cl``; elements are blocks of ``unroll`` lanes."""
+        return channel_graph(cls.folder, cls.channels, cls.types.block_dtypes(unroll),
+                             compute_units)
+
+    @classmethod
+    def stage_graph(cls, stage: str, compute_units: int, unroll: int) -> ChannelGraph:
+        """The pipeline's graph with the host standing in for every neighbour of ``stage``
+        (per-stage tests feed one stage kernel and drain its outputs directly)."""
+        return host_stage_graph(cls.channel_graph(compute_units, unroll), stage)
 
     @property
     def frame_dtype(self) -> np.dtype:

@@ -25,10 +25,8 @@ from typing import Any
 import numpy as np
 import pyopencl as cl
 
-from ..channels import ChannelGraph
 from ..cltypes import camera_arg, pose_arg
-from ..reduction import (BlockedKeypoints, ReductionPipeline, UsageMixin, blocks_per_cu,
-                         channel_graph, host_stage_graph)
+from ..reduction import BlockedKeypoints, ReductionPipeline, UsageMixin, blocks_per_cu
 from ..reduction import sums_to_system as _sums_to_system
 from .accumulate import Sim3Accumulate
 from .depth import Sim3Depth
@@ -38,7 +36,7 @@ from .params import SIM3_PARAMS
 from .project import Sim3Project
 from .read import Sim3Read
 from .residual import Sim3Residual
-from .types import BAD, ERR_D, ERR_P, GOOD, N_D, N_P, NSUM, USAGE, block_dtypes, roll_arg
+from .types import BAD, ERR_D, ERR_P, GOOD, N_D, N_P, NSUM, TYPES, USAGE, roll_arg
 
 __all__ = ["CHANNELS", "LAUNCHERS", "Sim3Keypoints", "Sim3Pipeline", "Sim3Result", "Sim3Target",
            "blocks_per_cu", "roll_block", "sim3_graph", "stage_graph", "sums_to_system"]
@@ -55,16 +53,6 @@ CHANNELS = [
     ("ch_residual_to_accumulate", "sim3_residual", "sim3_accumulate", "sim3_term", 64),
 ]
 LAUNCHERS = (Sim3Read, Sim3Project, Sim3Interp, Sim3Depth, Sim3Residual, Sim3Accumulate)
-
-
-def sim3_graph(compute_units: int, unroll: int) -> ChannelGraph:
-    """The channels of kernels/sim3/pipeline.cl; elements are blocks of ``unroll`` lanes."""
-    return channel_graph("sim3", CHANNELS, block_dtypes(unroll), compute_units)
-
-
-def stage_graph(stage: str, compute_units: int, unroll: int) -> ChannelGraph:
-    """The Sim(3) graph with the host standing in for every neighbour of ``stage``."""
-    return host_stage_graph(sim3_graph(compute_units, unroll), stage)
 
 
 def sums_to_system(sums: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -167,7 +155,8 @@ class Sim3Pipeline(ReductionPipeline):
     nsum = NSUM
     launchers = LAUNCHERS
     fused_launcher = Sim3Fused
-    make_graph = staticmethod(sim3_graph)
+    channels = CHANNELS
+    types = TYPES
 
     @staticmethod
     def kernel_pose(R: np.ndarray, t: np.ndarray, s: float
@@ -194,3 +183,9 @@ class Sim3Pipeline(ReductionPipeline):
         """One pass at the estimate (R, t, s); blocks until the sums are back."""
         self.enqueue(kps, target, R, t, s)
         return Sim3Result.from_sums(self._sums(), kps.n)
+
+
+#: the channels of kernels/sim3/pipeline.cl, (compute_units, unroll) -> ChannelGraph
+sim3_graph = Sim3Pipeline.channel_graph
+#: (stage, compute_units, unroll) -> the graph with the host around ``stage``
+stage_graph = Sim3Pipeline.stage_graph

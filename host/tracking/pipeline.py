@@ -21,10 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyopencl as cl
 
-from ..channels import ChannelGraph
 from ..cltypes import camera_arg, pose_arg
 from ..reduction import (BlockedKeypoints, ReductionPipeline, UsageMixin, blocks_per_cu,
-                         channel_graph, from_block_layout, host_stage_graph, to_block_layout)
+                         from_block_layout, to_block_layout)
 from ..reduction import sums_to_system as _sums_to_system
 from .accumulate import TrackAccumulate
 from .fused import TrackFused
@@ -33,7 +32,7 @@ from .params import TRACKING_PARAMS
 from .project import TrackProject
 from .read import TrackRead
 from .residual import TrackResidual
-from .types import NSUM, block_dtypes
+from .types import NSUM, TYPES
 
 __all__ = ["CHANNELS", "LevelKeypoints", "TrackResult", "TrackingPipeline", "blocks_per_cu",
            "from_block_layout", "stage_graph", "sums_to_system", "to_block_layout",
@@ -48,16 +47,6 @@ CHANNELS = [
     ("ch_interp_to_residual", "track_interp", "track_residual", "track_sample", 64),
     ("ch_residual_to_accumulate", "track_residual", "track_accumulate", "track_term", 64),
 ]
-
-
-def tracking_graph(compute_units: int, unroll: int) -> ChannelGraph:
-    """The channels of kernels/tracking/pipeline.cl; elements are blocks of ``unroll`` lanes."""
-    return channel_graph("tracking", CHANNELS, block_dtypes(unroll), compute_units)
-
-
-def stage_graph(stage: str, compute_units: int, unroll: int) -> ChannelGraph:
-    """The tracking graph with the host standing in for every neighbour of ``stage``."""
-    return host_stage_graph(tracking_graph(compute_units, unroll), stage)
 
 
 def sums_to_system(sums: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -121,7 +110,8 @@ class TrackingPipeline(ReductionPipeline):
     nsum = NSUM
     launchers = (TrackRead, TrackProject, TrackInterp, TrackResidual, TrackAccumulate)
     fused_launcher = TrackFused
-    make_graph = staticmethod(tracking_graph)
+    channels = CHANNELS
+    types = TYPES
 
     def enqueue(self, kps: LevelKeypoints, frame: cl.Buffer, camera, R: np.ndarray,
                 t: np.ndarray) -> None:
@@ -138,3 +128,9 @@ class TrackingPipeline(ReductionPipeline):
         """One pass at pose (R, t) (keyframe -> frame); blocks until the sums are back."""
         self.enqueue(kps, frame, camera, R, t)
         return TrackResult.from_sums(self._sums(), kps.n)
+
+
+#: the channels of kernels/tracking/pipeline.cl, (compute_units, unroll) -> ChannelGraph
+tracking_graph = TrackingPipeline.channel_graph
+#: (stage, compute_units, unroll) -> the graph with the host around ``stage``
+stage_graph = TrackingPipeline.stage_graph
