@@ -119,10 +119,13 @@ def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict
     from .replay import UpdateCapture, compare_mapping, parse_compare, replay_updates
     from .system import build_system
 
-    variants = parse_compare(list(getattr(args, "compare", None) or []), mapping_params)
+    from .mapping.params import fit_to_camera
+
     n = args.frames + 1
     path = args.sequence if args.sequence is not None else default_bench_sequence(n)
     seq = open_sequence(path, calib=args.calib, camera=args.camera, max_frames=args.max_frames or n)
+    mapping_params = fit_to_camera(mapping_params, seq.camera.width, getattr(args, "map_param", []))
+    variants = parse_compare(list(getattr(args, "compare", None) or []), mapping_params)
     gt = groundtruth_matrices(seq, str(path))
     frames = [seq[i] for i in range(min(n, len(seq)))]
 

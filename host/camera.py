@@ -10,7 +10,12 @@ Conventions
   the *output* of an :class:`Undistorter`.
 * Pyramid level ``l`` halves the image ``l`` times: ``f_l = f / 2^l``,
   ``c_l = (c + 0.5) / 2^l - 0.5``, size ``(w >> l, h >> l)``. Tracking needs 5 levels, so the
-  image size must be a multiple of 16 (:func:`check_pyramid_size`).
+  image size must be a multiple of 16: a size the pyramid cannot divide is cropped (default) or
+  scaled to the nearest one that it can at undistortion, with the camera adjusted
+  (:meth:`Undistorter.fit_pyramid`; ``lsdflow run --resize crop|scale``).
+* Sizes: every side of an image (input or output) lies in ``MIN_SIDE .. MAX_SIDE`` (48 .. 16384
+  pixels: level 4 of the pyramid keeps 3 pixels; the undistortion maps of the largest take
+  2 GiB); a size outside is refused before anything is allocated.
 
 Calibration files (``camera.txt``), four lines; blank lines and ``#`` comments are ignored:
 
@@ -143,6 +148,31 @@ def scale_camera(camera: Camera, width: int, height: int) -> Camera:
         (camera.cx + 0.5) * sx - 0.5,
         (camera.cy + 0.5) * sy - 0.5,
     )
+
+
+#: smallest and largest side of an image, input or output (module docstring)
+MIN_SIDE = 48
+MAX_SIDE = 16384
+#: how a size the pyramid cannot divide is made divisible (Undistorter.fit_pyramid)
+RESIZE_MODES = ("crop", "scale")
+
+
+def check_side_limits(width: int, height: int, what: str, low: int = MIN_SIDE) -> None:
+    """InputError (``what`` names the file and field) for a side outside low .. MAX_SIDE."""
+    for name, v in (("width", width), ("height", height)):
+        if not low <= v <= MAX_SIDE:
+            raise InputError(f"{what}: image {name} {v} is outside {low} .. {MAX_SIDE} pixels "
+                             f"({width}x{height})")
+
+
+def pyramid_size(width: int, height: int, resize: str = "crop",
+                 levels: int = C.PYRAMID_LEVELS) -> tuple[int, int]:
+    """The size the pyramid can divide nearest to ``width x height``: rounded down (``crop``: the
+    crop must fit inside) or to the nearest multiple (``scale``)."""
+    m = 2 ** (levels - 1)
+    if resize == "crop":
+        return max(m, width // m * m), max(m, height // m * m)
+    return max(m, int(math.floor(width / m + 0.5)) * m), max(m, int(math.floor(height / m + 0.5)) * m)
 
 
 def check_pyramid_size(camera: Camera, levels: int = C.PYRAMID_LEVELS, source: str | None = None) -> None:
@@ -280,6 +310,12 @@ class Undistorter:
         self.mode = mode
         self.source = source
         out_w, out_h = output_size
+        # huge sizes before the maps are allocated; tiny ones where the size is used
+        # (fit_pyramid: a camera file may well describe a small sensor)
+        check_side_limits(*self.input_size, f"{source}: the input size", low=1)
+        check_side_limits(out_w, out_h, f"{source}: the output size", low=1)
+        self.resize: str | None = None      #: how fit_pyramid made the size divisible, or None
+        self._post: tuple | None = None      #: ("crop", x0, y0, w, h) or ("scale", w, h)
         if model in ("fov", "pinhole"):
             omega = self.distortion[0] if self.distortion else 0.0
             self.camera = _fov_output_camera(input_camera, omega, mode, out_w, out_h)
@@ -302,6 +338,44 @@ class Undistorter:
         self.map_y: np.ndarray | None = None
         if maps is not None:
             self.map_x, self.map_y = self._mark_invalid(*maps)
+        self.undistorted_camera = self.camera  #: the output camera before fit_pyramid
+
+    def fit_pyramid(self, resize: str = "crop", levels: int = C.PYRAMID_LEVELS) -> "Undistorter":
+        """Make the output size one the pyramid divides (a multiple of 2^(levels-1)), nearest to
+        the undistorted size, adjusting the camera; returns self. ``crop``: the central window
+        of the largest such size inside the image (the principal point moves by the crop's
+        offset; focal lengths stay); ``scale``: the image resampled to the nearest such size
+        (INTER_AREA for grey images, nearest neighbour for depth; intrinsics scaled as in
+        :func:`scale_camera`). A size that is already divisible is left as it is, bit for bit.
+        Calling it again starts from the undistorted size."""
+        if resize not in RESIZE_MODES:
+            raise InputError(f"resize must be one of {', '.join(RESIZE_MODES)}, got {resize!r}")
+        cam = self.undistorted_camera
+        self.camera, self._post, self.resize = cam, None, None
+        check_side_limits(cam.width, cam.height, f"{self.source}: the output size")
+        w2, h2 = pyramid_size(cam.width, cam.height, resize, levels)
+        if (w2, h2) == cam.size:
+            return self
+        check_side_limits(w2, h2, f"{self.source}: the output size {cam.width}x{cam.height} "
+                                  f"{'cropped' if resize == 'crop' else 'scaled'} to {w2}x{h2}")
+        if resize == "crop":
+            x0, y0 = (cam.width - w2) // 2, (cam.height - h2) // 2
+            self.camera = Camera(w2, h2, cam.fx, cam.fy, cam.cx - x0, cam.cy - y0)
+            self._post = ("crop", x0, y0, w2, h2)
+        else:
+            self.camera = scale_camera(cam, w2, h2)
+            self._post = ("scale", w2, h2)
+        self.resize = resize
+        return self
+
+    def _apply_post(self, image: np.ndarray, interpolation: int) -> np.ndarray:
+        if self._post is None:
+            return image
+        if self._post[0] == "crop":
+            _, x0, y0, w, h = self._post
+            return np.ascontiguousarray(image[y0:y0 + h, x0:x0 + w])
+        _, w, h = self._post
+        return cv2.resize(image, (w, h), interpolation=interpolation)
 
     def _mark_invalid(self, mx: np.ndarray, my: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         w_in, h_in = self.input_size
@@ -330,15 +404,19 @@ class Undistorter:
         """
         self._check(image, name)
         if self.is_identity:
-            return image
-        return cv2.remap(image, self.map_x, self.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            return self._apply_post(image, cv2.INTER_AREA)
+        return self._apply_post(cv2.remap(image, self.map_x, self.map_y, cv2.INTER_LINEAR,
+                                          borderMode=cv2.BORDER_CONSTANT, borderValue=0),
+                                cv2.INTER_AREA)
 
     def undistort_depth(self, depth: np.ndarray, name: str = "depth image") -> np.ndarray:
         """Undistort a depth image with nearest-neighbour lookup (never mixes depths; invalid = 0)."""
         self._check(depth, name)
         if self.is_identity:
-            return depth
-        return cv2.remap(depth, self.map_x, self.map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            return self._apply_post(depth, cv2.INTER_NEAREST)
+        return self._apply_post(cv2.remap(depth, self.map_x, self.map_y, cv2.INTER_NEAREST,
+                                          borderMode=cv2.BORDER_CONSTANT, borderValue=0),
+                                cv2.INTER_NEAREST)
 
     def __repr__(self) -> str:
         return (

@@ -44,6 +44,10 @@ def _add_sequence_args(p: argparse.ArgumentParser) -> None:
                         "times.txt, video whose container has none)")
     p.add_argument("--no-photometric", dest="photometric", action="store_false",
                    help="ignore a TUM-mono photometric calibration (pcalib.txt, vignette.png)")
+    p.add_argument("--resize", choices=("crop", "scale"), default="crop",
+                   help="an image size the 5-level pyramid cannot divide (not a multiple of 16) is "
+                        "cropped to the largest one inside (default) or scaled to the nearest one, "
+                        "with the camera adjusted")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -179,7 +183,8 @@ def _open(args):
 
     return open_sequence(args.sequence, calib=args.calib, camera=args.camera,
                          max_frames=args.max_frames, groundtruth=getattr(args, "groundtruth", None),
-                         fps=getattr(args, "fps", None), photometric=getattr(args, "photometric", True))
+                         fps=getattr(args, "fps", None), photometric=getattr(args, "photometric", True),
+                         resize=getattr(args, "resize", "crop"))
 
 
 def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
@@ -218,6 +223,9 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
     mparams = None
     if depth_source == "mapping":
         mparams = mapping_params(args, rt.name, rt=rt, size=size)
+        from .mapping.params import fit_to_camera
+
+        mparams = fit_to_camera(mparams, seq.camera.width, getattr(args, "map_param", []))
         from .mapping.params import fit_to_camera
 
         mparams = fit_to_camera(mparams, seq.camera.width, getattr(args, "map_param", []))

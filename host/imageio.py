@@ -2,8 +2,8 @@
 
 The file's bytes are read in Python and decoded with ``cv2.imdecode`` while the process's
 standard error is captured: a corrupt file (a truncated PNG, a bad checksum, a damaged JPEG)
-gives one :class:`~lsdflow.errors.InputError` naming the file and quoting the decoder's complaint,
-instead of the decoder's own ``libpng error: ...`` line on the terminal before the error. A
+gives ``None``, on which the reader raises its one :class:`~lsdflow.errors.InputError` naming the
+file, instead of the decoder's own ``libpng error: ...`` line on the terminal before the error. A
 decoder that complains but still returns pixels (libjpeg on a truncated JPEG) counts as corrupt
 too: the pixels would be partly made up.
 
@@ -22,7 +22,6 @@ from typing import Iterator
 import cv2
 import numpy as np
 
-from .errors import InputError
 
 
 @contextlib.contextmanager
@@ -45,28 +44,23 @@ def captured_stderr() -> Iterator[list[str]]:
             out.append(tmp.read().decode("utf-8", "replace"))
 
 
-def decode_image(data: bytes, flags: int = cv2.IMREAD_GRAYSCALE, name: str = "image") -> np.ndarray:
-    """Decode an encoded image (PNG, JPEG, ...); InputError naming ``name`` if it is empty,
-    not an image, or corrupt."""
+def decode_image(data: bytes, flags: int = cv2.IMREAD_GRAYSCALE) -> np.ndarray | None:
+    """Decode an encoded image (PNG, JPEG, ...) like ``cv2.imdecode``: None if it is empty, not
+    an image, or corrupt (the decoder complained), and nothing printed on the terminal."""
     if not data:
-        raise InputError(f"{name}: the file is empty")
+        return None
     with captured_stderr() as noise:
         img = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
-    text = " ".join(line.strip() for line in noise[0].splitlines() if line.strip())
-    if img is None or text:
-        why = f" ({text})" if text else ""
-        raise InputError(f"{name}: corrupt or not an image{why}")
+    if img is None or noise[0].strip():
+        return None
     return img
 
 
-def read_image(path: str | os.PathLike, flags: int = cv2.IMREAD_GRAYSCALE,
-               name: str | None = None) -> np.ndarray:
-    """``cv2.imread(path, flags)`` with one-line errors (module docstring); ``name`` is how the
-    message names the file (default: its path)."""
-    path = Path(path)
-    name = name or str(path)
+def read_image(path: str | os.PathLike, flags: int = cv2.IMREAD_GRAYSCALE) -> np.ndarray | None:
+    """``cv2.imread(path, flags)``, but silent: None if the file is missing, unreadable, not an
+    image or corrupt; the reader then raises its one-line InputError naming the file."""
     try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"{name} is missing or unreadable ({exc.strerror or exc})") from None
-    return decode_image(data, flags, name)
+        data = Path(path).read_bytes()
+    except OSError:
+        return None
+    return decode_image(data, flags)

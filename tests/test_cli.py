@@ -137,15 +137,17 @@ def test_image_size_differing_from_the_calibration(small_seq, tmp_path, capfd):
                        str(seq / "camera.txt"))
 
 
-def test_image_size_the_pyramid_cannot_divide_is_rejected(tmp_path, capfd):
+def test_image_size_the_pyramid_cannot_divide_is_cropped(tmp_path):
+    """100x100 is cropped to the central 96x96 at undistortion (issue 10), the camera moved."""
     seq, out = tmp_path / "s100", tmp_path / "out"
     (seq / "rgb").mkdir(parents=True)
     image = np.random.default_rng(0).integers(0, 256, (100, 100), dtype=np.uint8)
     cv2.imwrite(str(seq / "rgb" / "1.000000.png"), image)
     (seq / "rgb.txt").write_text("# timestamp filename\n1.000000 rgb/1.000000.png\n")
     write_calibration(seq / "camera.txt", Camera(100, 100, 90.0, 90.0, 49.5, 49.5))
-    assert_clean_error(run(seq, out), capfd, out, "100x100 is rejected", "multiples of 16",
-                       str(seq / "camera.txt"))
+    assert run(seq, out, "--depth-source", "mapping") == 0
+    cam = json.loads((out / "stats.json").read_text())["run"]["camera"]
+    assert (cam["width"], cam["height"], cam["cx"], cam["cy"]) == (96, 96, 47.5, 47.5)
 
 
 def test_camera_preset_of_another_size(small_seq, tmp_path, capfd):

@@ -111,7 +111,7 @@ def test_keyframe_depth_arrays_are_float32_with_nan_where_there_is_no_estimate(g
 def test_eval_json_has_the_depth_section_per_keyframe(gt_out):
     ev = _json(gt_out / "eval.json")
     depth = ev["depth"]
-    assert depth["overall"]["metric"] is True and "trajectory" not in ev
+    assert depth["overall"]["metric"] is True and "missing" in ev["trajectory"]  # one layout
     per_kf = depth["keyframes"]
     assert [k["id"] for k in per_kf] == [int(r[0]) for r in _keyframe_lines(gt_out)]
     for k in per_kf:

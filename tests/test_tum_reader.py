@@ -208,11 +208,15 @@ def test_image_size_differing_from_calibration_is_rejected(tmp_path):
         TumRgbdSequence(root, camera="tum1")
 
 
-def test_output_size_not_multiple_of_16_is_rejected(tmp_path):
+def test_output_size_not_multiple_of_16_is_cropped(tmp_path):
+    """72x48 -> the central 64x48 (issue 10: cropped, not refused), principal point moved by 4."""
     cam = Camera(72, 48, 60.0, 60.0, 35.5, 23.5)
     root = make_sequence(tmp_path / "s", size=(72, 48), calib=cam)
-    with pytest.raises(InputError, match=r"72x48 is rejected.*'64 48'"):
-        TumRgbdSequence(root)
+    seq = TumRgbdSequence(root)
+    assert seq.camera == Camera(64, 48, 60.0, 60.0, 31.5, 23.5)
+    frame = seq[0]
+    raw = cv2.imread(str(seq._rgb[0]), cv2.IMREAD_GRAYSCALE)
+    assert np.array_equal(frame.image, raw[:, 4:68].astype(np.float32))
 
 
 # ---- real data -------------------------------------------------------------------------------

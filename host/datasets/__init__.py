@@ -87,21 +87,27 @@ def open_sequence(
     groundtruth: str | os.PathLike | None = None,
     fps: float | None = None,
     photometric: bool = True,
+    resize: str = "crop",
 ) -> SequenceReader:
     """Open the sequence in folder (or video file) ``path`` with the reader its layout needs.
 
     ``groundtruth``: a ground-truth file for any layout (replaces the layout's own);
     ``fps``: the frame rate of a layout without timestamps (an image folder without times.txt,
     a video whose container has no usable times); ``photometric``: apply a photometric
-    calibration where the layout has one (TUM monoVO), default True.
+    calibration where the layout has one (TUM monoVO), default True; ``resize``: how an image
+    size the pyramid cannot divide is made divisible at undistortion, ``crop`` (default) or
+    ``scale`` (:meth:`lsdflow.camera.Undistorter.fit_pyramid`).
     """
     folder = Path(path)
     if not folder.exists():
         raise InputError(f"sequence folder {folder} does not exist")
     for desc, detect, reader in _LAYOUTS:
         if detect(folder):
-            return _construct(reader, desc, folder, groundtruth, fps, photometric,
-                              calib=calib, camera=camera, max_frames=max_frames)
+            seq = _construct(reader, desc, folder, groundtruth, fps, photometric,
+                             calib=calib, camera=camera, max_frames=max_frames)
+            if resize != "crop":
+                seq.undistorter.fit_pyramid(resize)
+            return seq
     known = "; ".join(desc for desc, _, _ in _LAYOUTS)
     what = "is a file, but not a video" if folder.is_file() else "unknown sequence layout"
     raise InputError(f"{folder}: {what}; understood layouts: {known}")

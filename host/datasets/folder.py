@@ -30,7 +30,7 @@ import numpy as np
 
 import cv2
 
-from lsdflow.camera import Camera, Undistorter, check_pyramid_size
+from lsdflow.camera import Undistorter
 from lsdflow.datasets.associate import MAX_DT
 from lsdflow.datasets.frame import Frame, make_frame, to_grey_u8
 from lsdflow.datasets.groundtruth_files import GroundTruth
@@ -174,7 +174,7 @@ class ImageSequence(FrameSequence):
                 f"{self._frame_name(0)}: image size {w}x{h} differs from the calibration input "
                 f"size {W}x{H} ({undistorter.source})"
             )
-        check_pyramid_size(undistorter.camera, source=undistorter.source)
+        undistorter.fit_pyramid("crop")  # a size the pyramid cannot divide: cropped
         if groundtruth is not None:
             self._gt = GroundTruth.from_file(groundtruth, image_stamps=self._all_stamps,
                                              T_BS=self.T_BS)
@@ -286,7 +286,7 @@ class ImageFolderSequence(ImageSequence):
 
     def _read_raw(self, i: int) -> np.ndarray:
         p = self._images[i]
-        img = read_image(p, cv2.IMREAD_GRAYSCALE, f"image {p} (frame {i})") if p.is_file() else None
+        img = read_image(p, cv2.IMREAD_GRAYSCALE) if p.is_file() else None
         if img is None:
             raise InputError(f"image {p} (frame {i}) is missing or unreadable")
         return img

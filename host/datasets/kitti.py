@@ -143,7 +143,7 @@ class KittiSequence(ImageSequence):
 
     def _read_raw(self, i: int) -> np.ndarray:
         p = self._images[i]
-        img = read_image(p, cv2.IMREAD_GRAYSCALE, f"image {p} (frame {i})") if p.is_file() else None
+        img = read_image(p, cv2.IMREAD_GRAYSCALE) if p.is_file() else None
         if img is None:
             raise InputError(f"image {p} (frame {i}) is missing or unreadable")
         return img

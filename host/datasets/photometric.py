@@ -81,7 +81,7 @@ def read_response(path: str | os.PathLike) -> np.ndarray:
 def read_vignette(path: str | os.PathLike, size: tuple[int, int]) -> np.ndarray:
     """``vignette.png`` (16- or 8-bit grey) divided by its maximum: float64 (h, w), max 1."""
     path = Path(path)
-    img = read_image(path, cv2.IMREAD_UNCHANGED, f"vignette {path}") if path.is_file() else None
+    img = read_image(path, cv2.IMREAD_UNCHANGED) if path.is_file() else None
     if img is None:
         raise InputError(f"vignette {path} is missing or not a readable image")
     if img.ndim != 2 or img.dtype not in (np.uint8, np.uint16):

@@ -28,9 +28,7 @@ import numpy as np
 
 from lsdflow.camera import (
     TUM_PRESETS,
-    Camera,
     Undistorter,
-    check_pyramid_size,
     load_calibration,
     preset,
 )
@@ -158,7 +156,7 @@ class TumRgbdSequence(FrameSequence):
                 f"{self._rgb[0]}: image size {w}x{h} differs from the calibration input size "
                 f"{W}x{H} ({self._undistorter.source})"
             )
-        check_pyramid_size(self._undistorter.camera, source=self._undistorter.source)
+        self._undistorter.fit_pyramid("crop")  # a size the pyramid cannot divide: cropped
 
     # -- basic interface (len, iteration, timestamps, camera, undistorter: FrameSequence) -------
     def __getitem__(self, i: int) -> Frame:
@@ -167,7 +165,7 @@ class TumRgbdSequence(FrameSequence):
         depth_raw = None
         depth_path = self._depth[i]
         if depth_path is not None:
-            depth_raw = (read_image(depth_path, cv2.IMREAD_UNCHANGED, f"depth image {depth_path}")
+            depth_raw = (read_image(depth_path, cv2.IMREAD_UNCHANGED)
                          if depth_path.is_file() else None)
             if depth_raw is None:
                 raise InputError(f"depth image {depth_path} is missing or unreadable")
@@ -188,7 +186,7 @@ class TumRgbdSequence(FrameSequence):
     def _read_grey(self, i: int) -> np.ndarray:
         p = self._rgb[i]
         # test first: cv2.imread of a missing file also prints a warning of its own on stderr
-        img = read_image(p, cv2.IMREAD_GRAYSCALE, f"image {p} (rgb.txt entry {i + 1})") if p.is_file() else None
+        img = read_image(p, cv2.IMREAD_GRAYSCALE) if p.is_file() else None
         if img is None:
             raise InputError(f"image {p} (rgb.txt entry {i + 1}) is missing or unreadable")
         return img

@@ -170,7 +170,7 @@ class TumMonoSequence(ImageSequence):
             else:
                 data = np.fromfile(self._source / self._entries[i], dtype=np.uint8)
             if data.size:
-                img = decode_image(data.tobytes(), cv2.IMREAD_GRAYSCALE, f"image {name} (frame {i})")
+                img = decode_image(data.tobytes(), cv2.IMREAD_GRAYSCALE)
         except (OSError, zipfile.BadZipFile, KeyError) as e:
             raise InputError(f"image {name} (frame {i}) cannot be read: {e}") from None
         if img is None:

@@ -22,3 +22,26 @@ MAPPING_PARAMS = ParamTable("mapping", [
           "the stage kernels joined by channels, or the same stage functions fused in one kernel",
           kind="host"),
 ])
+
+
+def row_buffer_width(width: int) -> int:
+    """The smallest allowed MAP_MAX_WIDTH that holds rows of ``width`` pixels (a multiple of 16,
+    at least 64); ParamError where no allowed value does."""
+    from ..errors import ParamError
+
+    choices = MAPPING_PARAMS.params["MAP_MAX_WIDTH"].choices
+    fit = [c for c in choices if c >= width]
+    if not fit:
+        raise ParamError(f"image width {width} exceeds the largest MAP_MAX_WIDTH, {max(choices)}")
+    return min(fit)
+
+
+def fit_to_camera(values: dict, width: int, overrides=()) -> dict:
+    """``values`` with MAP_MAX_WIDTH sized from the camera: raised to :func:`row_buffer_width`
+    when the tuned or default row buffer is shorter than the image's rows, so no flag is needed
+    for a 752- or 1241-pixel-wide image. A value the user gave (``overrides``, the
+    ``--map-param`` items) is kept as it is: too short, it is the user's error to see."""
+    given = any(str(item).split("=", 1)[0].strip() == "MAP_MAX_WIDTH" for item in overrides)
+    if given or int(values["MAP_MAX_WIDTH"]) >= width:
+        return dict(values)
+    return {**values, "MAP_MAX_WIDTH": row_buffer_width(width)}

@@ -99,6 +99,41 @@ class MapUpdateResult:
         }
 
 
+def _local_use(runtime: Runtime, source: str, defines, kernel_dir) -> tuple[int, str]:
+    """(bytes, kernel) of the program's kernel that needs the most __local memory."""
+    prg = runtime.program(source, defines, kernel_dir)
+    best = (0, "")
+    for k in prg.all_kernels():
+        use = int(k.get_work_group_info(cl.kernel_work_group_info.LOCAL_MEM_SIZE, runtime.device))
+        best = max(best, (use, k.function_name))
+    return best
+
+
+def local_memory_fits(runtime: Runtime, source: str, defines, kernel_dir=None) -> bool:
+    """Whether every kernel of ``source`` built with ``defines`` fits the device's __local memory.
+
+    The window stages keep MAP_MAX_WIDTH-long row rings in __local memory (about 290 bytes per
+    pixel of row for the regularise stage, 630 for the fused kernel). PoCL's CPU drivers do not
+    refuse a kernel that needs more than CL_DEVICE_LOCAL_MEM_SIZE (their per-thread region, the
+    size of the L2 cache: 512 KiB on the AMD EPYC of the CI machine) but overrun the heap and
+    crash (the old segfault of MAP_MAX_WIDTH 1088-2048), so the host checks first."""
+    return _local_use(runtime, source, defines, kernel_dir)[0] <= int(runtime.device.local_mem_size)
+
+
+def check_local_memory(runtime: Runtime, source: str, defines, kernel_dir=None) -> None:
+    """ParamError naming MAP_MAX_WIDTH when ``source``'s kernels do not fit (local_memory_fits)."""
+    from ..errors import ParamError
+
+    use, kernel = _local_use(runtime, source, defines, kernel_dir)
+    have = int(runtime.device.local_mem_size)
+    if use > have:
+        width = int(defines["MAP_MAX_WIDTH"])
+        fit = max(64, (int(width * have / use) // 16) * 16)
+        raise ParamError(f"MAP_MAX_WIDTH={width}: the mapping kernel {kernel} needs "
+                         f"{use / 1024:.0f} KiB of __local memory, the device has {have / 1024:.0f} "
+                         f"KiB; images up to about {fit} pixels wide fit on it")
+
+
 class MappingPipeline:
     """Build once per image size, then ``update`` per reference frame (see module docstring)."""
 
@@ -136,7 +171,14 @@ class MappingPipeline:
         self.stats = cl.Buffer(ctx, MF.READ_WRITE, self._stats_host.nbytes)
         self.fstats = cl.Buffer(ctx, MF.READ_WRITE, self._fstats_host.nbytes)
         self._no_flags = cl.Buffer(ctx, MF.READ_ONLY, max(1, (self.width // 2) * (self.height // 2)))
+        if self.variant == "fused" and not local_memory_fits(runtime, "mapping/fused.cl", defines,
+                                                             kernel_dir):
+            # the fused kernel holds all three window stages' row rings at once; the stage
+            # kernels one each: the same stage functions, so the same results
+            self.variant = "dataflow"
+            self.params = p = {**p, "MAP_VARIANT": "dataflow"}
         if self.variant == "dataflow":
+            check_local_memory(runtime, "mapping/pipeline.cl", defines, kernel_dir)
             self.program = runtime.program("mapping/pipeline.cl", defines, kernel_dir)
             self.graph = mapping_graph(self.compute_units, self.unroll, self.fast_unroll, self.fixed_point)
             slow = {}

@@ -271,8 +271,8 @@ def test_corrupt_png_gives_one_line_and_no_decoder_noise(small, tmp_path, capfd,
         data[len(data) // 2] ^= 0xFF   # inside the image data: a bad checksum
     last.write_bytes(bytes(data))
     line = assert_clean_error(run(seq, out, "--depth-source", "dataset"), capfd, out, str(last),
-                              "corrupt")
-    assert "libpng" not in line or line.index("libpng") > line.index("corrupt")
+                              "missing or unreadable")
+    assert "libpng" not in line
 
 
 def test_saturated_frames_are_lost_not_tracked(tum_xyz, tmp_path):
