@@ -35,7 +35,7 @@ from lsdflow.datasets.associate import MAX_DT
 from lsdflow.datasets.frame import Frame, make_frame, to_grey_u8
 from lsdflow.datasets.groundtruth_files import GroundTruth
 from lsdflow.datasets.photometric import PhotometricCalibration
-from lsdflow.datasets.sequence import FrameSequence, existing_path
+from lsdflow.datasets.sequence import FrameSequence, existing_path, parse_number
 from lsdflow.datasets.tum import resolve_calibration
 from lsdflow.errors import InputError
 from lsdflow.imageio import read_image
@@ -107,15 +107,7 @@ def read_times(path: Path, count: int | None = None) -> np.ndarray:
             raise InputError(
                 f"{path} line {number}: expected one timestamp in seconds, got {line!r}"
             )
-        try:
-            t = float(toks[0])
-        except ValueError:
-            raise InputError(
-                f"{path} line {number}: timestamp {toks[0]!r} is not a number"
-            ) from None
-        if not math.isfinite(t):
-            raise InputError(f"{path} line {number}: timestamp {toks[0]!r} is not finite")
-        stamps.append(t)
+        stamps.append(parse_number(path, number, toks[0]))
         numbers.append(number)
     if not stamps:
         raise InputError(f"{path} lists no timestamps")

@@ -2,12 +2,14 @@
 image-file readers on :class:`~lsdflow.datasets.folder.ImageSequence` alike.
 
 * :func:`existing_path`: the sequence folder (or video file) a constructor is given, checked;
+* :func:`parse_number`: a timestamp (or other number) field of a list file, finite;
 * :class:`FrameSequence`: ``len()``, index checks, iteration and the ``timestamps``, ``camera``
   and ``undistorter`` of the :class:`~lsdflow.datasets.SequenceReader` interface, over a
   reader's ``_stamps`` (one per frame) and ``_undistorter``.
 """
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -25,6 +27,19 @@ def existing_path(path: str | os.PathLike, what: str = "sequence folder",
     if not (p.is_file() if file else p.is_dir()):
         raise InputError(f"{what} {p} does not exist")
     return p
+
+
+def parse_number(path: Path, number: int, token: str, field: str = "timestamp",
+                 hint: str = "") -> float:
+    """``token``, field ``field`` of line ``number`` of ``path``, as a finite float; InputError
+    "PATH line N: FIELD 'TOKEN' is not a number``hint``" or "... is not finite"."""
+    try:
+        v = float(token)
+    except ValueError:
+        raise InputError(f"{path} line {number}: {field} {token!r} is not a number{hint}") from None
+    if not math.isfinite(v):
+        raise InputError(f"{path} line {number}: {field} {token!r} is not finite")
+    return v
 
 
 class FrameSequence:

@@ -34,7 +34,7 @@ from lsdflow.camera import (
 )
 from lsdflow.datasets.associate import MAX_DT, partners, poses_at
 from lsdflow.datasets.frame import Frame, make_frame
-from lsdflow.datasets.sequence import FrameSequence, existing_path
+from lsdflow.datasets.sequence import FrameSequence, existing_path, parse_number
 from lsdflow.errors import CalibrationError, InputError
 from lsdflow.imageio import read_image
 
@@ -61,15 +61,7 @@ def _read_list(path: Path, fields: int, what: str) -> tuple[np.ndarray, list[lis
         toks = line.split()
         if len(toks) != 1 + fields:
             raise InputError(f"{path} line {number}: expected '{what}', got {line!r}")
-        try:
-            t = float(toks[0])
-        except ValueError:
-            raise InputError(
-                f"{path} line {number}: timestamp {toks[0]!r} is not a number (expected '{what}')"
-            ) from None
-        if not np.isfinite(t):
-            raise InputError(f"{path} line {number}: timestamp {toks[0]!r} is not finite")
-        stamps.append(t)
+        stamps.append(parse_number(path, number, toks[0], hint=f" (expected '{what}')"))
         rows.append(toks[1:])
         numbers.append(number)
     return np.array(stamps, dtype=np.float64), rows, numbers

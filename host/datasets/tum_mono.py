@@ -22,7 +22,6 @@ calibration and, when used, both photometric files. Images are decoded lazily.
 """
 from __future__ import annotations
 
-import math
 import os
 import zipfile
 from pathlib import Path
@@ -32,7 +31,7 @@ import numpy as np
 
 from lsdflow.datasets.folder import IMAGE_SUFFIXES, ImageSequence, check_increasing, list_images
 from lsdflow.datasets.photometric import PhotometricCalibration
-from lsdflow.datasets.sequence import existing_path
+from lsdflow.datasets.sequence import existing_path, parse_number
 from lsdflow.datasets.tum import resolve_calibration
 from lsdflow.errors import InputError
 from lsdflow.imageio import decode_image
@@ -65,14 +64,7 @@ def read_mono_times(path: Path) -> tuple[list[str], np.ndarray, np.ndarray | Non
                 f"{path} line {number}: some lines give an exposure time and some do not"
             )
         for k, field in ((1, "timestamp"), (2, "exposure_ms"))[: len(toks) - 1]:
-            try:
-                v = float(toks[k])
-            except ValueError:
-                raise InputError(
-                    f"{path} line {number}: {field} {toks[k]!r} is not a number"
-                ) from None
-            if not math.isfinite(v):
-                raise InputError(f"{path} line {number}: {field} {toks[k]!r} is not finite")
+            v = parse_number(path, number, toks[k], field)
             if field == "exposure_ms" and v <= 0:
                 raise InputError(
                     f"{path} line {number}: exposure_ms must be positive, got {toks[k]!r}"
