@@ -57,13 +57,14 @@ from .tracker import DeviceEvaluator, SE3Tracker, TrackerSettings
 
 
 def fork_runtime(rt: Runtime) -> Runtime:
-    """A Runtime on the same device and context with its own in-order command queue and its own
-    program cache (kernel objects are not shared between threads)."""
+    """A Runtime on the same device and context with its own in-order command queue (kernel
+    objects, made per runtime by the pipelines, are not shared between threads; the built
+    programs are)."""
     r = object.__new__(type(rt))
     r.device_spec, r.prefer = rt.device_spec, rt.prefer
     r.device, r.context = rt.device, rt.context
     r.queue = cl.CommandQueue(rt.context)
-    r._programs = {}
+    r._programs = rt._programs      # built programs are shared; kernels are made per runtime
     return r
 
 
@@ -326,6 +327,9 @@ def backend_summary(system) -> dict:
         "mapping_busy_s": float(sum(m.ms for m in system.map_records)) / 1e3,
         "relocalisations": len(getattr(system, "relocalisations", [])),
         "reactivations": len(getattr(system, "reactivations", [])),
+        "dropped_frames": sum(bool(getattr(r, "dropped", False)) for r in recs),
+        "mapped_share": (sum(1 for m in system.map_records if m.kind == "update")
+                         / max(1, sum(1 for r in recs if r.evaluations))),
     }
     backend = getattr(system, "backend", None)
     if backend is not None:
@@ -335,4 +339,10 @@ def backend_summary(system) -> dict:
                    parent_fallbacks=st["parent_fallbacks"], optimizations=st["optimizations"],
                    constraint_search_ms=st["constraint_search_ms"], optimize_ms=st["optimize_ms"],
                    graph_edges=len(backend.graph.edges()))
+        first = min((kf.id for kf in system.store), default=None)
+        out["loop_to_first"] = any(e.kind == "constraint" and first in (e.a, e.b)
+                                   and abs(e.a - e.b) > 1 for e in backend.graph.edges())
+    if len(system.store.frames) > 1:
+        _, poses = system.store.trajectory()
+        out["start_end_gap"] = float(np.linalg.norm(poses[-1, :3] - poses[0, :3]))
     return out

@@ -81,7 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="render a small synthetic sequence and run monocular SLAM on it")
     p.add_argument("--out", type=Path, default=Path("lsdflow-demo"), metavar="DIR",
                    help="output folder (default: ./lsdflow-demo)")
-    p.add_argument("--frames", type=int, default=60, help="frames to render (default 60)")
+    p.add_argument("--frames", type=int, default=121,
+                   help="frames to render (default 121: one lap of a loop, 320x240 at 15 frames/s)")
     p.add_argument("--depth-source", choices=("mapping", "dataset"), default="mapping",
                    help="mapping: full monocular SLAM (default); dataset: tracking on rendered depth")
     _add_device_args(p)
@@ -97,7 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true")
 
     p = sub.add_parser("bench", help="benchmark a core and print numbers")
-    p.add_argument("--what", choices=("tracking", "mapping"), required=True)
+    p.add_argument("--what", choices=("tracking", "mapping", "system"), required=True,
+                   help="system: the whole SLAM system, lock-step and real time (default "
+                        "sequence: a rendered 640x480 loop)")
     p.add_argument("sequence", type=Path, nargs="?",
                    help="sequence folder with depth and ground truth (default: a rendered 640x480 "
                         "synthetic one)")
@@ -226,9 +229,6 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
         from .mapping.params import fit_to_camera
 
         mparams = fit_to_camera(mparams, seq.camera.width, getattr(args, "map_param", []))
-        from .mapping.params import fit_to_camera
-
-        mparams = fit_to_camera(mparams, seq.camera.width, getattr(args, "map_param", []))
         info["mapping_params"] = mparams
         info["seed"] = getattr(args, "seed", 0)
     from .threads import run_lockstep, run_realtime
@@ -250,6 +250,28 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
     return write_outputs(args.out, system, seq, info, timing.wall_s)
 
 
+#: the demo's sequence: the rendered 'loop' motion at 320x240, 15 frames/s; one lap is
+#: DEMO_LAP_FRAMES frames (fewer frames: part of the lap, the loop cannot close)
+DEMO_SIZE = (320, 240)
+DEMO_FPS = 15.0
+DEMO_LAP_FRAMES = 121
+
+
+def _demo_loop_line(result: dict, frames: int) -> str:
+    """Whether the demo's loop closed: loop edges accepted and the start-end gap."""
+    s = result["summary"]
+    tr = result.get("eval", {}).get("trajectory") or {}
+    if frames < DEMO_LAP_FRAMES:
+        return (f"loop: not complete ({frames} of {DEMO_LAP_FRAMES} frames of the lap), "
+                f"{s.get('loop_edges', 0)} loop edges")
+    gap = s.get("start_end_gap")
+    scale = tr.get("ate_scale", 1.0) if isinstance(tr, dict) else 1.0
+    closed = s.get("loop_edges", 0) > 0 and s.get("loop_to_first", False)
+    gap_txt = f", start-end gap {gap * scale * 1000:.1f} mm after optimisation" if gap is not None else ""
+    return (f"loop closed: {'yes' if closed else 'no'} ({s.get('loop_edges', 0)} loop edges of "
+            f"{s.get('edges_tried', 0)} tested{gap_txt}; the camera returns to its start)")
+
+
 def cmd_demo(args) -> int:
     from .datasets import open_sequence
     from .synth import render_sequence
@@ -257,7 +279,8 @@ def cmd_demo(args) -> int:
     seq_dir = args.out / "sequence"
     if not (seq_dir / "rgb.txt").is_file():
         print(f"rendering {args.frames} synthetic frames into {seq_dir} ...", file=sys.stderr)
-        render_sequence(seq_dir, frames=args.frames, motion="xyz", seed=0, overwrite=True)
+        render_sequence(seq_dir, frames=args.frames, motion="loop", seed=0, width=DEMO_SIZE[0],
+                        height=DEMO_SIZE[1], fps=DEMO_FPS, overwrite=True)
     seq = open_sequence(seq_dir)
     run_args = argparse.Namespace(sequence=seq_dir, out=args.out / "run", device=args.device,
                                   tuning=args.tuning, param=args.param, map_tuning=args.map_tuning,
@@ -280,6 +303,7 @@ def cmd_demo(args) -> int:
               f"estimated, relative inverse-depth error median {100 * depth['rel_err_median']:.1f} %, "
               f"90th percentile {100 * depth['rel_err_p90']:.1f} % (scale-aligned per keyframe); "
               f"mapping median {s.get('map_ms', {}).get('median', 0):.1f} ms/update")
+    print(_demo_loop_line(result, s["frames"]))
     print(f"outputs in {args.out / 'run'}")
     return 0
 
@@ -318,10 +342,15 @@ def cmd_bench(args) -> int:
     if args.frames < 1:
         raise ParamError(f"--frames must be at least 1, got {args.frames}")
 
-    rt = default_runtime(args.device, args.what)
+    rt = default_runtime(args.device, "mapping" if args.what == "system" else args.what)
     used: dict = {}
     where = {"rt": rt, "size": _bench_size(args), "used": used}
-    if args.what == "tracking":
+    if args.what == "system":
+        from .bench_system import bench_system
+
+        result = bench_system(args, rt, tracking_params(args, rt.name, **where),
+                              mapping_params(args, rt.name, **where))
+    elif args.what == "tracking":
         result = bench_tracking(args, rt, tracking_params(args, rt.name, **where))
     else:
         result = bench_mapping(args, rt, tracking_params(args, rt.name, **where),

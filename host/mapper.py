@@ -24,6 +24,7 @@ Every mapping iteration is a :class:`MapRecord` in ``map_records`` (``stats.json
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
@@ -36,6 +37,8 @@ from .errors import InputError
 from .keyframes import Keyframe
 from .lie import Sim3
 from .mapping.pipeline import MapUpdateResult
+from .pyramid import TrackingReference
+import pyopencl as cl
 
 
 class MappingQueue:
@@ -86,7 +89,8 @@ class MappedDepth:
     new_keyframe_keypoints_in_record = False
 
     def __init__(self, mapping_params: Mapping[str, Any] | None = None, seed: int = 0,
-                 observer: UpdateObserver | None = None):
+                 observer: UpdateObserver | None = None, threaded: bool = False):
+        self.threaded = threaded
         self.mapping_params = mapping_params
         self.seed = seed
         self.observer = observer
@@ -101,18 +105,40 @@ class MappedDepth:
     # --- set-up -------------------------------------------------------------------------------
     def bind(self, rt, camera, tracking, metric_poses: bool) -> None:
         """Make the device map (called once by the system)."""
-        self.rt = rt
         self.tracking = tracking
         self.metric = metric_poses
+        if self.threaded:   # the mapping thread's own command queue (same context)
+            from .backend import fork_runtime
+            rt = fork_runtime(rt)
+        self.rt = rt
         self.depth = DepthMap(rt, camera, self.mapping_params, observer=self.observer)
+        self.new_keyframes: list[Keyframe] = []     #: threaded: keyframes made, not yet taken
+        self.dropped = 0                            #: threaded: queued frames never mapped
+        self._cv = threading.Condition()
+        self._commands: list = []
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
 
     @property
     def pyramid_fixed_point(self) -> bool:
         return True  # the mapping core reads the fixed-point level-0 cache
 
     def _refresh_reference(self) -> None:
-        self.keyframe.reference = self.depth.tracking_reference(self.tracking.compute_units,
-                                                                self.tracking.unroll)
+        if not self.threaded:
+            self.keyframe.reference = self.depth.tracking_reference(self.tracking.compute_units,
+                                                                    self.tracking.unroll)
+            return
+        # double-buffered hand-over: the tracking thread gets a reference with buffers of its own
+        # (the map's buffers are rewritten by the next update while tracking still reads these)
+        pipe, ctx, q = self.depth.pipe, self.rt.context, self.rt.queue
+        nbytes = self.depth.camera.width * self.depth.camera.height * 4
+        d = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, nbytes)
+        v = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, nbytes)
+        cl.enqueue_copy(q, d, pipe.depth_idepth)
+        cl.enqueue_copy(q, v, pipe.depth_var)
+        self.keyframe.reference = TrackingReference(self.rt, self.keyframe.pyramid, d, v,
+                                                    self.tracking.compute_units,
+                                                    self.tracking.unroll)
 
     def _finish(self, kf: Keyframe) -> None:
         t0 = time.perf_counter()
@@ -131,6 +157,8 @@ class MappedDepth:
     def first_keyframe(self, frame, pyramid, pose: Sim3) -> Keyframe:
         kf = Keyframe(0, frame.index, frame.timestamp, pose, pyramid,
                       image=np.asarray(frame.image, np.float32), depth_gt=frame.depth)
+        if self.threaded:
+            self._prepare(pyramid)
         self.keyframe = kf
         t1 = time.perf_counter()
         if self.metric:
@@ -154,8 +182,14 @@ class MappedDepth:
         mapping iteration composes it, with the propagation's scale. Returns the new keyframe,
         if any."""
         tracked = TrackedFrame(frame.index, frame.timestamp, pyramid, est.frame_to_kf, kf.id,
-                               tracking_flags_grid(kf.reference, est.good_flags), float(est.residual),
+                               tracking_flags_grid(getattr(est, "reference", None) or kf.reference,
+                                                   est.good_flags), float(est.residual),
                                depth_gt=frame.depth, image=np.asarray(frame.image, np.float32))
+        if self.threaded:
+            self._prepare(pyramid)
+            self._command(("track", tracked, make_keyframe,
+                           not getattr(self, "skip_mapping", False)))
+            return None
         if make_keyframe:
             self._frame_of_kf = tracked     # the LATEST tracked frame becomes the keyframe
         elif not getattr(self, "skip_mapping", False):
@@ -165,7 +199,94 @@ class MappedDepth:
             new = self._map_iteration() or new
         return new
 
+    # --- the mapping thread (real-time mode) ---------------------------------------------------
+    @staticmethod
+    def _prepare(pyramid) -> None:
+        """Threaded: the pyramid's lazy device work (gradients) done in the tracking thread on its
+        own queue, and finished, before the mapping thread's queue reads it."""
+        pyramid.max_gradient(0)
+        pyramid.rt.queue.finish()
+
+    def _command(self, cmd, wait: bool = False) -> None:
+        self._raise()
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._worker, name="lsdflow-mapping",
+                                            daemon=True)
+            self._thread.start()
+        with self._cv:
+            self._commands.append(cmd)
+            self._cv.notify_all()
+            if wait:
+                self._cv.wait_for(lambda: not any(c is cmd for c in self._commands)
+                                  and not self._busy_cmd or self._error is not None)
+        self._raise()
+
+    _busy_cmd = False
+
+    def _worker(self) -> None:
+        try:
+            while True:
+                with self._cv:
+                    self._cv.wait_for(lambda: self._commands or self._frame_of_kf is not None
+                                      or len(self.queue))
+                    cmds, self._commands = self._commands, []
+                    self._busy_cmd = bool(cmds)
+                stop = False
+                for cmd in cmds:
+                    if cmd[0] == "track":
+                        _, tracked, make_kf, do_map = cmd
+                        if tracked.parent_id != self.keyframe.id:
+                            continue        # tracked on a keyframe already replaced
+                        if make_kf:
+                            self._frame_of_kf = tracked
+                        elif do_map:
+                            self.queue.push(tracked, self.keyframe.frames_mapped)
+                    elif cmd[0] == "reactivate":
+                        self._reactivate(cmd[1], cmd[2])
+                    elif cmd[0] == "close":
+                        self._close()
+                        stop = True
+                with self._cv:
+                    self._busy_cmd = False
+                    self._cv.notify_all()
+                if stop:
+                    return
+                if self._frame_of_kf is None and len(self.queue) > 1:
+                    # real time: map the newest frame, drop what mapping could not keep up with
+                    newest = self.queue.frames[-1]
+                    self.dropped += len(self.queue) - 1
+                    self.queue.frames.clear()
+                    self.queue.frames.append(newest)
+                new = self._map_iteration()
+                if new is not None:
+                    with self._cv:
+                        self.new_keyframes.append(new)
+        except BaseException as exc:        # surfaced in the tracking thread
+            with self._cv:
+                self._error = exc
+                self._busy_cmd = False
+                self._cv.notify_all()
+
+    def take_new_keyframes(self) -> list[Keyframe]:
+        """Threaded: the keyframes the mapping thread made since the last call, in order."""
+        self._raise()
+        with self._cv:
+            out, self.new_keyframes = self.new_keyframes, []
+        return out
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            err, self._error = self._error, None
+            raise RuntimeError(f"the mapping thread failed: {err}") from err
+
     def reactivate(self, current: Keyframe, kf: Keyframe) -> None:
+        """See :meth:`_reactivate` (threaded: done by the mapping thread; the caller waits)."""
+        if self.threaded:
+            self._command(("reactivate", current, kf), wait=True)
+        else:
+            self._reactivate(current, kf)
+
+    def _reactivate(self, current: Keyframe, kf: Keyframe) -> None:
         """Re-activate the finished keyframe ``kf`` (facts 8.6 setFromExistingKF): ``current`` is
         finalised; ``kf``'s final inverse depth is loaded back into the device map.
 
@@ -192,7 +313,17 @@ class MappedDepth:
                                           self.depth.last_result.summary()))
 
     def close(self) -> None:
-        """Finalise the current keyframe (end of the sequence)."""
+        """Finalise the current keyframe (end of the sequence; threaded: after the mapping
+        thread has handled what was handed to it)."""
+        if self.threaded and self._thread is not None:
+            self._command(("close",))
+            self._thread.join()
+            self._thread = None
+            self._raise()
+            return
+        self._close()
+
+    def _close(self) -> None:
         if self.keyframe is not None and not self.keyframe.finished:
             self._finish(self.keyframe)
 
@@ -205,13 +336,15 @@ class MappedDepth:
             t0 = time.perf_counter()
             self._finish(kf)
             pose_new = kf.pose @ Sim3.from_se3(frame.frame_to_kf)
-            new = Keyframe(self.next_id(), frame.index, frame.timestamp, pose_new, frame.pyramid,
+            self._last_id = max(self.next_id(), getattr(self, "_last_id", 0) + 1)
+            new = Keyframe(self._last_id, frame.index, frame.timestamp, pose_new, frame.pyramid,
                            image=frame.image, depth_gt=frame.depth_gt, parent_id=kf.id)
             scale, passes = self.depth.create_keyframe(new, frame.frame_to_kf, frame.tracking_flags,
                                                        normalize_scale=not self.metric)
             if scale != 1.0:
                 new.pose = kf.pose @ Sim3.from_se3(frame.frame_to_kf, scale)
-            kf.reference = None             # the old keyframe keeps its pyramid and host data
+            if not self.threaded:           # (threaded: the tracking thread drops it on taking
+                kf.reference = None         # the new keyframe) the old keyframe keeps its pyramid
             self.keyframe = new
             self._refresh_reference()
             self._frame_of_kf = None

@@ -149,6 +149,7 @@ class PoseEstimate:
     good_count: int
     bad_count: int
     n_in: int
+    reference: Any = None           #: the TrackingReference it was tracked on (None: kf.reference)
 
 
 # --- pose sources --------------------------------------------------------------------------------
@@ -169,10 +170,11 @@ class TrackerPoses:
 
     def estimate(self, kf: Keyframe, pyramid: FramePyramid, frame, prior: SE3) -> PoseEstimate:
         """Track ``frame`` on ``kf`` from ``prior`` (keyframe -> frame)."""
-        out = self.tracker.track(DeviceEvaluator(self.tracking, kf.reference, pyramid), prior)
+        ref = kf.reference      # one reference per frame: the mapping thread may replace it
+        out = self.tracker.track(DeviceEvaluator(self.tracking, ref, pyramid), prior)
         return PoseEstimate(out.frame_to_keyframe, out.diverged, out.good, out.good_flags, out.usage,
                             out.initial_tracked_residual, out.time_ms, out.iterations, out.evaluations,
-                            out.good_count, out.bad_count, out.n_in)
+                            out.good_count, out.bad_count, out.n_in, ref)
 
 
 class GroundTruthPoses:
@@ -500,7 +502,25 @@ class SlamSystem:
         return self._record(FrameRecord(frame.index, frame.timestamp, last.parent_id, lost=True,
                                         dropped=True))
 
+    def _sync_mapping(self) -> None:
+        """Real-time mode: take the keyframes the mapping thread made; tracking continues on the
+        newest from the last frame's pose relative to it."""
+        take = getattr(self.depth_source, "take_new_keyframes", None)
+        if take is None or not getattr(self.depth_source, "threaded", False):
+            return
+        new = take()
+        if not new:
+            return
+        last_world = self.store.world_pose(self.store.last_frame)
+        for kf in new:
+            old = self._current
+            self._new_keyframe(kf)
+            if old is not None and old is not kf:
+                old.reference = None
+        self._last_frame_to_kf = (self._current.pose.inverse() @ last_world).to_se3()
+
     def _process(self, frame) -> FrameRecord:
+        self._sync_mapping()
         self._apply_backend_poses()
         t0 = time.perf_counter()
         pyramid = FramePyramid(self.rt, frame.camera, fixed_point=self.depth_source.pyramid_fixed_point)
@@ -548,7 +568,8 @@ class SlamSystem:
             kf.frames_tracked += 1
         kf.frames_attached += 1
         self._last_frame_to_kf = frame_to_kf
-        rec.kf_score = self.policy.score(frame_to_kf, kf.reference.mean_idepth, est.usage)
+        ref = est.reference if est.reference is not None else kf.reference
+        rec.kf_score = self.policy.score(frame_to_kf, ref.mean_idepth, est.usage)
         if self.policy.keyframe_due(rec.kf_score, self.depth_source.mapped_updates(kf),
                                     len(store) - 1):
             self._keyframe_due = True
@@ -593,6 +614,7 @@ class SlamSystem:
         """End of the sequence: the mapping depth source finalises its keyframe; the back end
         finishes its queue and its last optimisation, whose poses are applied."""
         self.depth_source.close()
+        self._sync_mapping()
         self._feed_backend()
         if self.backend is not None:
             self.backend.wait_idle()
@@ -621,8 +643,8 @@ def build_system(rt: Runtime, camera, pose_source: str = "track", depth_source: 
         raise ValueError("dataset depth tracks every frame on depth images; it is not combined "
                          "with ground-truth poses")
     poses = TrackerPoses() if pose_source == "track" else GroundTruthPoses(groundtruth)
-    depth = (MappedDepth(mapping_params, seed, map_observer) if depth_source == "mapping"
-             else DatasetDepth())
+    depth = (MappedDepth(mapping_params, seed, map_observer, threaded=threaded)
+             if depth_source == "mapping" else DatasetDepth())
     system = SlamSystem(rt, camera, poses, depth, tracking_params)
     if backend and pose_source == "track":  # ground-truth poses need no pose graph
         from .backend import Backend

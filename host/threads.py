@@ -10,13 +10,15 @@
 * **Real time** (``--realtime``): frames arrive at the sequence's rate (their timestamps; or as
   fast as tracking takes them with ``paced=False``). When tracking is free it takes the NEWEST
   frame that has arrived; frames it never got to are *dropped* (a live camera's frames are not
-  queued forever) and keep the last pose, flagged ``dropped`` in stats.json. Mapping is skipped for
-  a frame when the next frame has already arrived (mapping drops what it cannot keep up with); the
-  back end runs in its own thread with its own OpenCL command queue, so constraint search and
-  optimisation never stall tracking. Results depend on timing (not deterministic).
-
-Deviation from the issue (not done yet): mapping still runs in the tracking thread, between
-frames, rather than in a thread of its own with a double-buffered tracking reference.
+  queued forever) and keep the last pose, flagged ``dropped`` (and lost) in stats.json. Three
+  threads, each with its own OpenCL command queue on the one context: tracking (the caller),
+  mapping (:class:`lsdflow.mapper.MappedDepth` with ``threaded=True``: tracked frames are handed
+  over, the mapping thread maps the NEWEST queued one and drops the older ones it could not keep
+  up with; each update hands the tracker a fresh tracking reference with buffers of its own, so
+  tracking never reads a map being rewritten: double-buffered), and the back end (constraint
+  search and optimisation, :class:`lsdflow.backend.Backend` with ``threaded=True``), so neither
+  mapping nor the graph stalls tracking. A frame taken more than half a frame period late is
+  tracked but not handed to mapping. Results depend on timing (not deterministic).
 """
 from __future__ import annotations
 
@@ -80,7 +82,6 @@ class RunTiming:
     frames: int = 0
     processed: int = 0
     dropped: int = 0
-    mapped: int = 0
     wall_s: float = 0.0
     read_s: float = 0.0
     latency_ms: list = field(default_factory=list)
@@ -88,7 +89,7 @@ class RunTiming:
     def as_json(self) -> dict:
         lat = np.asarray(self.latency_ms, np.float64)
         out = {"mode": self.mode, "frames": self.frames, "processed": self.processed,
-               "dropped": self.dropped, "mapped": self.mapped, "wall_s": self.wall_s,
+               "dropped": self.dropped, "wall_s": self.wall_s,
                "reader_busy_s": self.read_s,
                "fps": self.processed / self.wall_s if self.wall_s > 0 else 0.0}
         if lat.size:
@@ -115,7 +116,6 @@ def run_lockstep(system, sequence, progress=None) -> RunTiming:
         reader.close()
     timing.wall_s = time.perf_counter() - t0
     timing.read_s = reader.read_s
-    timing.mapped = timing.processed
     return timing
 
 
@@ -171,7 +171,6 @@ def run_realtime(system, sequence, paced: bool = True, progress=None) -> RunTimi
             rec = system.process(take, map_frame=not late)
             timing.latency_ms.append((time.perf_counter() - t_in) * 1e3)
             timing.processed += 1
-            timing.mapped += int(not late)
             if progress is not None:
                 progress(timing.processed + timing.dropped, rec)
         system.close()

@@ -142,3 +142,28 @@ def test_two_lockstep_runs_write_identical_outputs(runtime, loop_seq, tmp_path):
     for name in ("trajectory.txt", "keyframes.txt", "graph.txt", "map.ply"):
         a, b = (o / name for o in outs)
         assert a.read_bytes() == b.read_bytes(), name
+
+
+def test_realtime_threads_track_map_and_optimise(runtime, loop_seq):
+    """Real-time mode, fed unpaced (every frame, as soon as tracking is free): the mapping and
+    the constraint/optimisation threads keep up well enough that no frame is lost, the map is
+    updated and keyframes change, and the graph gets its edges (timing-dependent, so only these
+    robust facts are checked, not poses)."""
+    from lsdflow.threads import run_realtime
+
+    class Prefix:
+        camera = loop_seq.camera
+
+        def __len__(self):
+            return 60
+
+        def __getitem__(self, i):
+            return loop_seq[i]
+
+    system = build_system(runtime, loop_seq.camera, "track", "mapping", threaded=True)
+    timing = run_realtime(system, Prefix(), paced=False)
+    assert timing.processed == 60 and timing.dropped == 0
+    assert not any(r.lost for r in system.records)
+    assert sum(m.kind == "update" for m in system.map_records) > 5
+    assert len(system.store) >= 2 and system.backend.stats.edges_tried >= 1
+    assert len(system.store.frames) == 60

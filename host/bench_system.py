@@ -1,0 +1,101 @@
+"""``lsdflow bench --what system [SEQ] --json``: the whole system, lock-step and real time.
+
+Without SEQ a 640x480 'loop' sequence is rendered once (lsdflow.synth, one lap of
+LOOP_PERIOD_S seconds at 30 frames/s; cached under the system temp folder). One untimed warm-up
+pass over the first frames compiles the kernels; then
+
+* a lock-step run (``fps_lockstep``: frames / wall time, reading included);
+* a real-time run fed unpaced (the next frame as soon as tracking is free, the back end in its own
+  thread): ``fps_realtime`` is the camera rate the system sustains, ``mapped_share_realtime`` the
+  share of frames mapping handled at that rate, ``latency_ms_*_realtime`` from a frame's hand-over
+  to its pose.
+
+Numbers are printed, never asserted in tests.
+"""
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def default_loop_sequence(width: int = 640, height: int = 480, fps: float = 30.0) -> Path:
+    from .synth import LOOP_PERIOD_S, render_sequence
+
+    frames = int(round(LOOP_PERIOD_S * fps)) + 1
+    path = Path(tempfile.gettempdir()) / f"lsdflow-bench-loop-{frames}f-{width}x{height}"
+    if not (path / "rgb.txt").is_file():
+        render_sequence(path, frames=frames, motion="loop", seed=0, width=width, height=height,
+                        fps=fps, overwrite=True)
+    return path
+
+
+def _median(values) -> float | None:
+    a = np.asarray(list(values), np.float64)
+    return float(np.median(a)) if a.size else None
+
+
+def bench_system(args, rt, tracking_params: dict, mapping_params: dict) -> dict:
+    from .datasets import open_sequence
+    from .system import build_system
+    from .threads import run_lockstep, run_realtime
+
+    path = args.sequence if args.sequence is not None else default_loop_sequence()
+    seq = open_sequence(path, calib=args.calib, camera=args.camera, max_frames=args.max_frames)
+    depth_source = getattr(args, "depth_source", None) or "mapping"
+
+    def system(threaded: bool):
+        return build_system(rt, seq.camera, "track", depth_source, tracking_params=tracking_params,
+                            mapping_params=mapping_params if depth_source == "mapping" else None,
+                            threaded=threaded)
+
+    warm = system(False)
+    for i in range(min(8, len(seq))):
+        warm.process(seq[i])
+    warm.close()
+
+    lock = system(False)
+    t_lock = run_lockstep(lock, seq)
+    real = system(True)
+    t_real = run_realtime(real, seq, paced=False)
+
+    def loop_gap(s):
+        stamps, poses = s.store.trajectory()
+        return float(np.linalg.norm(poses[-1, :3] - poses[0, :3]))
+
+    bs = lock.backend.stats if lock.backend is not None else None
+    updates = [m.ms for m in lock.map_records if m.kind == "update"]
+    tracked = [r for r in lock.records if r.evaluations]
+    real_tracked = [r for r in real.records if r.evaluations]
+    real_updates = [m for m in real.map_records if m.kind == "update"]
+    cam = seq.camera
+    return {
+        "what": "system",
+        "device": rt.name,
+        "sequence": str(path),
+        "input_size": f"{cam.width}x{cam.height}",
+        "frames": len(seq),
+        "depth_source": depth_source,
+        "fps_lockstep": t_lock.as_json()["fps"],
+        "fps_realtime": t_real.as_json()["fps"],
+        "mapped_share_realtime": len(real_updates) / max(len(real_tracked), 1),
+        "latency_ms_median_realtime": t_real.as_json().get("latency_ms_median"),
+        "latency_ms_p99_realtime": t_real.as_json().get("latency_ms_p99"),
+        "latency_ms_median_lockstep": t_lock.as_json().get("latency_ms_median"),
+        "latency_ms_p99_lockstep": t_lock.as_json().get("latency_ms_p99"),
+        "track_ms_median": _median(r.track_ms for r in tracked),
+        "pyramid_ms_median": _median(r.pyramid_ms for r in lock.records),
+        "map_ms_median": _median(updates),
+        "keyframe_change_ms_median": _median(m.ms for m in lock.map_records if m.kind == "keyframe"),
+        "constraint_ms_median": _median(bs.search_ms) if bs else None,
+        "optimize_ms_median": _median(bs.optimize_ms) if bs else None,
+        "edges_tried": bs.edges_tried if bs else 0,
+        "edges_accepted": bs.edges_accepted if bs else 0,
+        "loop_edges": bs.loop_edges if bs else 0,
+        "keyframes": len(lock.store),
+        "lost_frames_lockstep": sum(r.lost for r in lock.records),
+        "lost_frames_realtime": sum(r.lost for r in real.records),
+        "reader_busy_s_lockstep": t_lock.read_s,
+        "start_end_gap_lockstep": loop_gap(lock),
+    }
