@@ -57,7 +57,7 @@ import numpy as np
 
 from .errors import InputError, LsdflowError, ParamError
 
-PIPELINES = ("tracking", "mapping")
+PIPELINES = ("tracking", "mapping", "sim3")
 STRATEGIES = ("brute", "random", "tpe", "nsga2")
 RESULTS_FORMAT = "lsdflow-tune-results"
 #: float32 unit roundoff
@@ -551,6 +551,162 @@ class MappingWorkload:
                 "validity_differing": flips / max(total, 1)}
 
 
+class _Sim3PassRecorder:
+    """Sim(3) evaluator wrapper that records every pass (level, R, t, s)."""
+
+    def __init__(self, ev):
+        self.ev = ev
+        self.passes: list[tuple] = []
+
+    def evaluate(self, level, R, t, s):
+        self.passes.append((int(level), np.array(R, np.float64), np.array(t, np.float64),
+                            float(s)))
+        return self.ev.evaluate(level, R, t, s)
+
+    def level_size(self, level):
+        return self.ev.level_size(level)
+
+
+class Sim3Workload:
+    """Sim(3) alignments of keyframe pairs (one item per pair).
+
+    Keyframes are made from the sequence's depth images every ``gap`` frames and each is aligned
+    with the next from the identity, as the back end's constraint search aligns keyframes
+    (lsdflow.sim3.align.align_sim3); every LM pass is recorded on the baseline and replayed on a
+    candidate. The NumPy reference reproduces the kernel's banked float32 sums for any compute
+    units, unroll and banks (lsdflow.reference.sim3), so on the check items every point's
+    per-compute-unit sums and flags are held to it bit for bit, besides the flags and counts
+    against the anchor on every item.
+    """
+
+    pipeline = "sim3"
+
+    def __init__(self, rt, seq, frames: list, baseline: dict, check_items: int, gap: int = 3):
+        from .lie import Sim3
+        from .pyramid import FramePyramid, TrackingReference
+        from .sim3.align import Sim3DeviceEvaluator, align_sim3
+        from .sim3.pipeline import Sim3Pipeline
+
+        self.rt = rt
+        with_depth = [f for f in frames if f.depth is not None and np.any(f.depth > 0)]
+        chosen = with_depth[::max(1, gap)]
+        if len(chosen) < 2:
+            raise InputError("the Sim(3) sweep needs at least two frames with depth images "
+                             f"{gap} frames apart (more --frames?)")
+        self.refs = []
+        for f in chosen:
+            pyr = FramePyramid(rt, seq.camera, fixed_point=True).load(f.image)
+            self.refs.append(TrackingReference.from_depth(rt, pyr, f.depth, 1, 1))
+        pipe = Sim3Pipeline(rt, baseline)
+        self.items: list[tuple[int, int, list]] = []
+        for a in range(len(self.refs) - 1):
+            rec = _Sim3PassRecorder(Sim3DeviceEvaluator(pipe, self.refs[a], self.refs[a + 1]))
+            align_sim3(rt, self.refs[a], self.refs[a + 1], Sim3(), pipeline=pipe, evaluator=rec)
+            if rec.passes:
+                self.items.append((a, a + 1, rec.passes))
+        if not self.items:
+            raise InputError("no Sim(3) alignment ran: nothing to time")
+        self.check_items = max(1, min(int(check_items), len(self.items)))
+        self._host: dict = {}
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def describe(self) -> dict:
+        return {"pairs": len(self.items), "passes": sum(len(p) for _, _, p in self.items)}
+
+    def prepare(self, params: dict):
+        from .sim3.pipeline import Sim3Pipeline
+
+        return Sim3Pipeline(self.rt, params)
+
+    def _passes(self, pipe, k: int):
+        from .sim3.align import sim3_keypoints, sim3_target
+
+        a, b, passes = self.items[k]
+        for level, R, t, s in passes:
+            yield pipe.evaluate(sim3_keypoints(self.refs[a], pipe, level),
+                                sim3_target(self.refs[b], pipe.fixed_point, level), R, t, s)
+
+    def run(self, pipe, k: int) -> float:
+        t0 = time.perf_counter()
+        for _ in self._passes(pipe, k):
+            pass
+        return (time.perf_counter() - t0) * 1e3
+
+    def outputs(self, pipe, k: int) -> tuple[str, Any]:
+        from .sim3.types import BAD, GOOD, N_D, N_P
+
+        flags, per_cu = [], []
+        for _ in self._passes(pipe, k):
+            flags.append(pipe.last_flags())
+            per_cu.append(pipe.result_host.reshape(pipe.compute_units, pipe.nsum).copy())
+        counts = np.stack([p.astype(np.float64).sum(axis=0)[[GOOD, BAD, N_P, N_D]]
+                           for p in per_cu])
+        digest = _digest(np.concatenate(flags), counts)
+        return digest, ({"flags": flags, "per_cu": per_cu} if k < self.check_items else None)
+
+    def _host_level(self, a: int, b: int, level: int, fp: bool):
+        from .sim3.align import host_keypoints
+
+        key = (a, b, level, fp)
+        if key not in self._host:
+            ra, rb = self.refs[a], self.refs[b]
+            xyzd, iv, grad = host_keypoints(ra, level)
+            frame = rb.pyramid.host_fixed(level) if fp else rb.pyramid.host_image(level)
+            idepth = rb.pyramid.to_host(rb.idepth[level], level)
+            var = rb.pyramid.to_host(rb.var[level], level)
+            self._host[key] = (xyzd, iv, grad, frame, idepth, var, rb.cameras[level])
+        return self._host[key]
+
+    def _reference(self, k: int, fp: bool, cu: int, unroll: int, banks: int) -> list:
+        from .reference.sim3 import evaluate as ref_evaluate
+        from .sim3.pipeline import Sim3Pipeline
+        from .tracking.pipeline import blocks_per_cu
+
+        a, b, passes = self.items[k]
+        out = []
+        for level, R, t, s in passes:
+            xyzd, iv, grad, frame, idepth, var, cam = self._host_level(a, b, level, fp)
+            n = len(xyzd)
+            slots = cu * blocks_per_cu(n, cu, unroll) * unroll
+
+            def pad(x):
+                y = np.zeros((slots, x.shape[1]), np.float32)
+                y[:n] = x
+                return y
+
+            sR, t32, Q = Sim3Pipeline.kernel_pose(R, t, s)
+            sums, flags = ref_evaluate(pad(xyzd), pad(iv), pad(grad), frame, idepth, var, sR, t32,
+                                       Q, cam, fp, cu, unroll, banks)
+            out.append((sums, flags[:n]))
+        return out
+
+    def check_against_reference(self, params: dict, raw: list, fixed_point: bool,
+                                flags_too: bool = True) -> str | None:
+        cu, unroll, banks = (int(params[f"SIM3_{n}"]) for n in ("CU", "UNROLL", "BANKS"))
+        for k in range(self.check_items):
+            for j, (sums, flags) in enumerate(self._reference(k, bool(fixed_point), cu, unroll,
+                                                              banks)):
+                if raw[k]["flags"][j].tobytes() != np.ascontiguousarray(flags, np.uint8).tobytes():
+                    return f"pair {k} pass {j}: the flags differ from the reference"
+                got = np.ascontiguousarray(raw[k]["per_cu"][j], np.float32)
+                if got.tobytes() != np.ascontiguousarray(sums, np.float32).tobytes():
+                    return f"pair {k} pass {j}: the per-compute-unit sums differ from the reference"
+        return None
+
+    def accuracy(self, raw: list) -> dict:
+        """Relative error of the 7x7 system's sums against the float reference (one lane, one
+        bank: the summation order of the point differs), median over the check passes."""
+        rel = []
+        for k in range(self.check_items):
+            for j, (sums, _) in enumerate(self._reference(k, False, 1, 1, 1)):
+                want = np.asarray(sums, np.float64).sum(axis=0)[:35]
+                got = np.asarray(raw[k]["per_cu"][j], np.float64).sum(axis=0)[:35]
+                rel.append(float(np.linalg.norm(got - want) / max(np.linalg.norm(want), 1e-300)))
+        return {"sum_rel_err": float(np.median(rel)) if rel else None}
+
+
 # -------------------------------------------------------------------------------- tuner ----
 class Tuner:
     """Times and checks points of one pipeline on one workload against one baseline."""
@@ -713,7 +869,12 @@ class SweepWorker:
             gt = groundtruth_matrices(seq, str(path))
             workload = MappingWorkload(rt, seq, frames, baseline, check_items, tparams, gt)
         else:
-            raise ParamError(f"no sweep workload for the {pipeline} pipeline yet")
+            from .sim3.params import SIM3_PARAMS
+
+            baseline = resolve_params(SIM3_PARAMS, config.get("sim3_tuning"),
+                                      config.get("sim3_param") or [], rt.name, "--sim3-param",
+                                      fp, size, folder, used)
+            workload = Sim3Workload(rt, seq, frames, baseline, check_items)
         self.tuner = Tuner(workload, baseline, int(config.get("repeats", 3)))
         self.info = {"pipeline": pipeline, "device": rt.name, "fingerprint": fp,
                      "fingerprint_id": fingerprint_id(fp), "width": size[0], "height": size[1],
@@ -1002,7 +1163,7 @@ def plot_sweep(path: Path, out: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    pts = [p for p in out["points"] if p.get("median_ms") is not None]
+    pts = [p for p in out["points"] if p.get("ratio") is not None]
     names = list(out["space"]) or list(out["fixed"])[:1]
     fpn = FIXED_POINT[out["pipeline"]]
     err_key = "sum_rel_err" if out["pipeline"] == "tracking" else "idepth_rel_err_median"
@@ -1019,18 +1180,19 @@ def plot_sweep(path: Path, out: dict) -> None:
         for p in pts:
             x = pos.get(str(p["params"].get(name)), 0)
             ok = p.get("status") == "ok"
-            ax.scatter([x], [p["median_ms"]], marker="o" if ok else "x",
+            ax.scatter([x], [p["ratio"]], marker="o" if ok else "x",
                        color="tab:blue" if ok else "tab:red", s=18)
         if best is not None:
-            ax.scatter([pos.get(str(best["params"].get(name)), 0)], [best["median_ms"]],
+            ax.scatter([pos.get(str(best["params"].get(name)), 0)], [best["ratio"]],
                        marker="*", s=160, color="gold", edgecolor="k", zorder=5, label="best")
+        ax.axhline(1.0, color="grey", lw=0.8, ls=":")
         ax.set_xticks(range(len(choices)), [str(c) for c in choices])
         ax.set_xlabel(name)
-        ax.set_ylabel("ms per " + ("frame" if out["pipeline"] == "tracking" else "update"))
+        ax.set_ylabel("time / baseline (same passes)")
     if varies and pareto:
         ax = axes.flat[len(names)]
         xs = [max(p["accuracy"][err_key], 1e-12) for p in pareto]
-        ys = [p["median_ms"] for p in pareto]
+        ys = [p["ratio"] for p in pareto]
         colors = ["tab:orange" if p["params"].get(fpn) else "tab:blue" for p in pareto]
         ax.scatter(xs, ys, c=colors, s=18)
         front, best_y = [], float("inf")
@@ -1040,13 +1202,14 @@ def plot_sweep(path: Path, out: dict) -> None:
                 best_y = y
         ax.plot(*zip(*front), "k--", lw=1, label="Pareto front")
         ax.set_xscale("log")
-        ax.set_xlabel(f"{err_key} vs float reference (orange: fixed point)")
-        ax.set_ylabel("median ms")
+        ax.set_xlabel(f"{err_key} vs float ref. (orange: Q8.8)", fontsize=8)
+        ax.set_ylabel("time / baseline")
         ax.legend(fontsize=7)
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     fig.suptitle(f"lsdflow tune {out['pipeline']}: {len(out['points'])} points on "
-                 f"{out['device']} ({out['image_size']})", fontsize=9)
+                 f"{out['device']} ({out['image_size']}); x: failed answer check, star: best, "
+                 "float points at 1e-12 in the Pareto plot (bit-exact)", fontsize=8)
     fig.tight_layout()
     from .io import atomic_path
 
@@ -1131,7 +1294,8 @@ def add_parser(sub) -> None:
     p = sub.add_parser("tune", help="sweep a pipeline's design points on recorded work; write the "
                                     "results and the best point as a tuning file")
     p.add_argument("pipeline", nargs="?", choices=PIPELINES + ("all",),
-                   help="which pipeline's table to sweep (all: each in turn)")
+                   help="which pipeline's table to sweep (all: each in turn); sim3: keyframe "
+                        "pairs aligned from the sequence's depth images")
     p.add_argument("sequence", type=_P, nargs="?",
                    help="sequence with depth and ground truth (default: the bench's rendered "
                         "640x480 one)")
@@ -1164,6 +1328,9 @@ def add_parser(sub) -> None:
                         "pipeline, device, fingerprint and size)")
     p.add_argument("--no-tuning-file", action="store_true", help="write no tuning file")
     p.add_argument("--show", type=_P, metavar="FILE", help="print the table of a results file")
+    p.add_argument("--fingerprint", action="store_true",
+                   help="print the device's fingerprint and the Ray resource a node of this kind "
+                        "offers (docs/tuning.md), then exit")
     p.add_argument("--ray", metavar="ADDRESS",
                    help="evaluate points in Ray actors: a cluster address, auto, or local (start "
                         "one here); see docs/tuning.md for mixed clusters")
@@ -1178,6 +1345,8 @@ def add_parser(sub) -> None:
     p.add_argument("--map-tuning", metavar="FILE", help="baseline mapping tuning file")
     p.add_argument("--map-param", action="append", default=[], metavar="NAME=VALUE",
                    help="baseline mapping parameter override")
+    p.add_argument("--sim3-param", action="append", default=[], metavar="NAME=VALUE",
+                   help="baseline Sim(3) parameter override")
 
 
 def _config(args, pipeline: str) -> dict:
@@ -1185,7 +1354,7 @@ def _config(args, pipeline: str) -> dict:
             "frames": args.frames, "calib": args.calib, "camera": args.camera,
             "max_frames": args.max_frames, "device": args.device, "repeats": args.repeats,
             "tuning": args.tuning, "param": args.param, "map_tuning": args.map_tuning,
-            "map_param": args.map_param,
+            "map_param": args.map_param, "sim3_param": args.sim3_param,
             **({"check_items": args.check_items} if args.check_items else {})}
 
 
@@ -1196,11 +1365,12 @@ def ray_workers(address: str, config: dict, n: int = 1):
 
     ray = ray_init(address)
     from .fingerprint import device_fingerprint, ray_resource
-    from .opencl import Runtime
+    from .opencl import default_runtime
 
     want = config.get("fingerprint_resource")
-    if want is None:
-        rt = Runtime(config.get("device"))
+    if want is None:  # the device the sweep is for: as the worker will choose it
+        rt = default_runtime(config.get("device"),
+                             "mapping" if config["pipeline"] == "mapping" else "tracking")
         want = ray_resource(device_fingerprint(rt.device))
     resources = ray.cluster_resources()
     named = [k for k in resources if k.startswith("lsdflow-device-")]
@@ -1234,15 +1404,35 @@ def cmd_tune(args) -> int:
     if args.show is not None:
         print(show(args.show))
         return 0
+    if args.fingerprint:
+        from .fingerprint import device_fingerprint, fingerprint_id, ray_resource
+        from .opencl import default_runtime
+
+        rt = default_runtime(args.device, "mapping" if args.pipeline == "mapping" else "tracking")
+        fp = device_fingerprint(rt.device)
+        print(json.dumps({"device": rt.name, "fingerprint": fp, "id": fingerprint_id(fp),
+                          "ray_resource": ray_resource(fp)}, indent=2))
+        return 0
     if args.pipeline is None:
         raise InputError("lsdflow tune: name a pipeline (tracking, mapping, all) or --show FILE")
     if args.budget < 1:
         raise ParamError(f"--budget must be at least 1, got {args.budget}")
     restrict = parse_space(args.space)
     pipelines = PIPELINES if args.pipeline == "all" else (args.pipeline,)
+    known = {n for p in pipelines for n in table_of(p).params}
+    for name in restrict:
+        if name not in known:
+            raise ParamError(f"--space: unknown parameter {name!r} for {args.pipeline}")
+    per_pipeline = {}
+    for pipeline in pipelines:  # checked before anything is recorded or built
+        table = table_of(pipeline)
+        mine = {n: v for n, v in restrict.items() if n in table.params}
+        per_pipeline[pipeline] = {n: tuple(table.params[n].check(x, f"--space {n}") for x in v)
+                                  for n, v in mine.items()}
     _import_optuna()
     for pipeline in pipelines:
         config = _config(args, pipeline)
+        restrict = per_pipeline[pipeline]
         get = None
         if args.ray:
             actors, ray = ray_workers(args.ray, config)

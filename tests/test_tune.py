@@ -295,3 +295,47 @@ def test_mapping_workload_converts_the_caches_exactly(tiny_seq):
     assert np.array_equal(fixed[0].astype(np.float64), flt[0].astype(np.float64) * 256.0)
     res = w.evaluate(w.tuner.baseline)
     assert res["status"] == "ok" and res["check"] == "passed", res
+
+
+def test_sim3_points_are_held_to_the_reference_bit_for_bit(tiny_seq):
+    """The Sim(3) reference reproduces the banked sums of any layout: a point's per-compute-unit
+    sums on the check items are compared with it byte for byte, so one changed bit fails."""
+    w = tune.SweepWorker(_config(tiny_seq, "sim3", frames=4, check_items=1))
+    assert w.info["workload"]["pairs"] >= 1
+    point = dict(w.tuner.baseline, SIM3_CU=1, SIM3_UNROLL=4, SIM3_BANKS=8,
+                 SIM3_VARIANT="fused")
+    res = w.evaluate(point)
+    assert res["status"] == "ok" and res["check"] == "passed", res
+    wl = w.tuner.w
+    pipe = wl.prepare(point)
+    _, raw = wl.outputs(pipe, 0)
+    assert wl.check_against_reference(point, [raw], bool(point["SIM3_FIXED_POINT"])) is None
+    raw["per_cu"][0] = raw["per_cu"][0].copy()
+    raw["per_cu"][0].view(np.uint32)[0, 0] ^= 1                # one bit of one sum
+    assert "sums differ" in wl.check_against_reference(point, [raw],
+                                                       bool(point["SIM3_FIXED_POINT"]))
+
+
+def test_the_command_writes_results_and_a_tuning_file(tiny_seq, tmp_path, capsys):
+    from lsdflow.cli import main
+
+    out, tf = tmp_path / "r" / "sweep.json", tmp_path / "best.json"
+    args = ["tune", "tracking", str(tiny_seq), "--frames", "3", "--budget", "1", "--repeats", "1",
+            "--strategy", "random", "--space", "TRACK_UNROLL=8", "--space", "TRACK_BANKS=8",
+            "--space", "TRACK_CU=1", "--space", "TRACK_GATHER=0", "--space",
+            "TRACK_VARIANT=fused", "--out", str(out), "--tuning-out", str(tf), "--quiet"]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "best:" in text and str(tf) in text
+    data = json.loads(out.read_text())
+    assert data["tuning_file"] == str(tf) and len(data["points"]) == 1
+    saved = json.loads(tf.read_text())
+    assert saved["image_size"] == f"{W}x{H}" and saved["fingerprint"]["device"]
+    assert load_tuning(tf, TRACKING_PARAMS) == data["best"]["params"]
+    for bad, what in ((["tune", "tracking", "--budget", "0"], "--budget"),
+                      (["tune", "--show", str(tmp_path / "none.json")], "does not exist"),
+                      (["tune"], "name a pipeline"),
+                      (["tune", "tracking", "--space", "TRACK_UNROLL=3"], "TRACK_UNROLL")):
+        assert main(bad) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("lsdflow: error:") and what in err and "\n" not in err
