@@ -30,15 +30,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from lsdflow.camera import Camera, Undistorter, load_calibration, preset
-from lsdflow.datasets.folder import ImageSequence, check_increasing
+from lsdflow.datasets.folder import ImageFilesSequence, check_increasing
 from lsdflow.datasets.groundtruth_files import GroundTruth, _nanoseconds
 from lsdflow.datasets.sequence import existing_path
 from lsdflow.errors import CalibrationError, InputError
-from lsdflow.imageio import read_image
 
 #: The largest difference of T_BS's rotation block from an orthonormal matrix accepted.
 T_BS_TOL = 1e-3
@@ -280,7 +278,7 @@ def read_image_list(path: Path) -> tuple[np.ndarray, list[str], list[int]]:
     return t, names, numbers
 
 
-class EurocSequence(ImageSequence):
+class EurocSequence(ImageFilesSequence):
     """A EuRoC MAV sequence, camera ``cam`` (see the module docstring)."""
 
     layout = "EuRoC MAV"
@@ -324,13 +322,3 @@ class EurocSequence(ImageSequence):
             return GroundTruth.from_file(gt_file, T_BS=self.T_BS) if gt_file.is_file() else None
 
         self._setup(stamps, undistorter, max_frames, groundtruth=groundtruth, own_groundtruth=own)
-
-    def _frame_name(self, i: int) -> str:
-        return str(self._images[i])
-
-    def _read_raw(self, i: int) -> np.ndarray:
-        p = self._images[i]
-        img = read_image(p, cv2.IMREAD_GRAYSCALE) if p.is_file() else None
-        if img is None:
-            raise InputError(f"image {p} (frame {i}) is missing or unreadable")
-        return img

@@ -12,11 +12,12 @@ Ground truth only from a ``groundtruth=FILE`` argument (TUM, EuRoC CSV or KITTI 
 :mod:`lsdflow.datasets.groundtruth_files`).
 
 :class:`ImageSequence` is the base of this reader and of the EuRoC, KITTI, TUM-mono and video
-readers: the :class:`~lsdflow.datasets.SequenceReader` interface on top of a subclass's
-``_read_raw(i)`` (the raw image of frame i) and ``_frame_name(i)`` (for messages and
-``Frame.path``). Frames go raw -> grey uint8 -> photometric calibration (if any, float32) ->
-undistortion -> :class:`~lsdflow.datasets.frame.Frame`; without photometric calibration this is
-exactly :func:`~lsdflow.datasets.frame.make_frame`, as for TUM RGB-D.
+readers (:class:`ImageFilesSequence` of those whose frames are image files): the
+:class:`~lsdflow.datasets.SequenceReader` interface on top of a subclass's ``_read_raw(i)`` (the
+raw image of frame i) and ``_frame_name(i)`` (for messages and ``Frame.path``). Frames go raw ->
+grey uint8 -> photometric calibration (if any, float32) -> undistortion ->
+:class:`~lsdflow.datasets.frame.Frame`; without photometric calibration this is exactly
+:func:`~lsdflow.datasets.frame.make_frame`, as for TUM RGB-D.
 """
 from __future__ import annotations
 
@@ -216,6 +217,23 @@ class ImageSequence(FrameSequence):
         return self._gt.lookup(stamps, max_dt)
 
 
+class ImageFilesSequence(ImageSequence):
+    """An :class:`ImageSequence` whose frame i is the image file ``_images[i]`` (a plain folder,
+    EuRoC, KITTI), read as grey."""
+
+    _images: list[Path]
+
+    def _frame_name(self, i: int) -> str:
+        return str(self._images[i])
+
+    def _read_raw(self, i: int) -> np.ndarray:
+        p = self._images[i]
+        img = read_image(p, cv2.IMREAD_GRAYSCALE) if p.is_file() else None
+        if img is None:
+            raise InputError(f"image {p} (frame {i}) is missing or unreadable")
+        return img
+
+
 def image_folder_of(folder: Path) -> Path | None:
     """Where a plain folder's images are: ``folder`` itself, or ``folder/images``; None if neither
     holds images."""
@@ -231,7 +249,7 @@ def is_image_folder(path: Path) -> bool:
     return path.is_dir() and image_folder_of(path) is not None
 
 
-class ImageFolderSequence(ImageSequence):
+class ImageFolderSequence(ImageFilesSequence):
     """A plain folder of images (see the module docstring)."""
 
     layout = "image folder"
@@ -272,13 +290,3 @@ class ImageFolderSequence(ImageSequence):
         self.fps = fps
         undistorter = resolve_calibration(self.path, calib, camera)
         self._setup(stamps, undistorter, max_frames, groundtruth=groundtruth)
-
-    def _frame_name(self, i: int) -> str:
-        return str(self._images[i])
-
-    def _read_raw(self, i: int) -> np.ndarray:
-        p = self._images[i]
-        img = read_image(p, cv2.IMREAD_GRAYSCALE) if p.is_file() else None
-        if img is None:
-            raise InputError(f"image {p} (frame {i}) is missing or unreadable")
-        return img

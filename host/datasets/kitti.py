@@ -23,14 +23,12 @@ import math
 import os
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from lsdflow.camera import Camera, Undistorter, load_calibration, preset
-from lsdflow.datasets.folder import ImageSequence, list_images, read_times
+from lsdflow.datasets.folder import ImageFilesSequence, list_images, read_times
 from lsdflow.datasets.sequence import existing_path
 from lsdflow.errors import CalibrationError, InputError
-from lsdflow.imageio import read_image
 
 #: The image folders of a KITTI sequence this reader can use, and their projection matrices.
 IMAGE_FOLDERS = {"image_0": "P0", "image_2": "P2"}
@@ -86,7 +84,7 @@ def read_projection(path: Path, key: str) -> np.ndarray:
     raise CalibrationError(f"{path}: no line '{key}: ...' (the projection matrix of the camera)")
 
 
-class KittiSequence(ImageSequence):
+class KittiSequence(ImageFilesSequence):
     """A KITTI odometry sequence (see the module docstring)."""
 
     layout = "KITTI odometry"
@@ -137,13 +135,3 @@ class KittiSequence(ImageSequence):
         cam = Camera(w, h, float(P[0, 0]), float(P[1, 1]), float(P[0, 2]), float(P[1, 2]))
         source = f"{self._calib_file} {self._key}"
         return Undistorter("pinhole", cam, (0.0,), "none", (w, h), source=source)
-
-    def _frame_name(self, i: int) -> str:
-        return str(self._images[i])
-
-    def _read_raw(self, i: int) -> np.ndarray:
-        p = self._images[i]
-        img = read_image(p, cv2.IMREAD_GRAYSCALE) if p.is_file() else None
-        if img is None:
-            raise InputError(f"image {p} (frame {i}) is missing or unreadable")
-        return img
