@@ -17,6 +17,7 @@ no mutation, the unmutated copy failing its tests). See docs/testing.md.
 
     .venv/bin/python tools/mutation.py                 # all mutations
     .venv/bin/python tools/mutation.py --list          # the list, nothing run
+    .venv/bin/python tools/mutation.py --check         # the list fits the sources? (seconds)
     .venv/bin/python tools/mutation.py --only map-epipolar-grad,track-residual-weight
     .venv/bin/python tools/mutation.py --stage tracking/ --allow-missed --json out.json
 """
@@ -50,6 +51,8 @@ STAGES = (
     "mapping/subpixel", "mapping/lpu", "mapping/depth", "mapping/integrate", "mapping/fill",
     "mapping/regularize", "mapping/pack", "mapping/lifecycle", "mapping/fused",
     "pyramid/image", "pyramid/keyframe",
+    # the Sim(3) pipeline (its project and interp stages are the tracking bodies)
+    "sim3/read", "sim3/depth", "sim3/residual", "sim3/accumulate", "sim3/fused",
 )
 #: what a pytest failure of a mutated source that does not build looks like
 BUILD_ERROR = re.compile(r"clBuildProgram|BUILD_PROGRAM_FAILURE|build program failure|"
@@ -282,6 +285,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--list", action="store_true", help="print the mutations and exit")
+    p.add_argument("--check", action="store_true",
+                   help="only check the list against the sources (snippets, files, stages)")
     p.add_argument("--only", help="comma-separated mutation ids")
     p.add_argument("--stage", help="only mutations whose stage starts with this (e.g. mapping/)")
     p.add_argument("--allow-missed", action="store_true",
@@ -340,6 +345,10 @@ def main(argv: list[str] | None = None) -> int:
             copy, shim = make_copy(tmp, args.from_head)
             # the full list always fits the sources and covers every stage, whatever is run
             check_list(mutations, copy, require_all_stages=True)
+            if args.check:
+                print(f"mutation list: {len(mutations)} mutations fit the "
+                      f"{'committed' if args.from_head else 'working'} tree, every stage covered")
+                return 0
             env = environment(shim)
             check_copy_is_imported(args.python, copy, env)
             print(f"mutation check: {len(chosen)} of {len(mutations)} mutations, copy in {copy}",
