@@ -82,3 +82,22 @@ FACTS: tuple[tuple[str, object, str], ...] = (
 #: every constant in lsdflow.constants is from the facts sheet. The project's own design values
 #: (lanes, banks, fixed-point formats, ...) are tunables in the params tables, not here.
 PROJECT_CHOICES: tuple[tuple[str, object, str], ...] = ()
+
+#: LSD-SLAM values that live outside lsdflow.constants: (where, value, section, tolerance).
+#: ``where`` is ``module:attribute[.attribute...]`` (an index as ``[k]``) or ``kernel-file:DEFINE``
+#: for a ``#define`` in a kernel source; tolerance 0 means exact (as for FACTS), otherwise the
+#: sheet prints the value rounded ("≈") and this is half its last digit.
+ELSEWHERE: tuple[tuple[str, object, str, float], ...] = (
+    # the Sim(3) constraint tracker keeps 100 iterations at level 4 (no frame-tracker override)
+    ("lsdflow.tracker:SIM3_MAX_ITS_PER_LEVEL", (5, 20, 50, 100, 100), "§1.2, §5", 0.0),
+    # permaref quick tracking: the "TestTrack" settings, level 4 only
+    ("lsdflow.backend:PERMAREF_SETTINGS.lambda_initial", 0.0, "§1.2, §4.8", 0.0),
+    ("lsdflow.backend:PERMAREF_SETTINGS.step_size_min", 1e-3, "§1.2, §4.8", 0.0),
+    ("lsdflow.backend:PERMAREF_SETTINGS.convergence_eps", 0.98, "§1.2, §4.8", 0.0),
+    ("lsdflow.backend:PERMAREF_SETTINGS.max_its[4]", 5, "§1.2, §4.8", 0.0),
+    ("lsdflow.posegraph:LOOPCLOSURE_STRICTNESS", 1.5, "§0, §1.7, §11.4", 0.0),
+    ("lsdflow.posegraph:HUBER_CONSTRAINT", 474.3, "§11.4, §16.19", 0.05),
+    ("lsdflow.posegraph:HUBER_PARENT_FALLBACK", 474.3 / 5, "§11.5", 0.01),
+    # Sim(3) uses huber_d = 3 itself (SE3 uses huber_d / 2)
+    ("kernels/sim3/residual.cl:SIM3_HUBER_D", 3.0, "§1.2, §5", 0.0),
+)

@@ -3,6 +3,8 @@ table transcribed from the facts sheet (tests/lsd_facts_table.py), and against e
 
 Agreement of the two files alone would let a wrong value typed into both pass; the table is a
 third, independent transcription of shared/reference/lsd-slam-facts.md, with section numbers.
+LSD-SLAM values kept elsewhere (the Sim(3) and permaref tracker settings, the pose graph's Huber
+widths, a kernel's own #define) are held to the table's ELSEWHERE rows.
 
 A float define (``1.5f``) is what the kernels compute with, so it must equal the table value
 rounded to float32 (``0.005625f``); an integer define (``5``, ``(-1)``) must equal an integer
@@ -16,7 +18,9 @@ import re
 import numpy as np
 import pytest
 
-from lsd_facts_table import FACTS, PROJECT_CHOICES
+import importlib
+
+from lsd_facts_table import ELSEWHERE, FACTS, PROJECT_CHOICES
 from lsdflow import constants
 from lsdflow.resources import kernel_dir
 
@@ -118,6 +122,34 @@ def test_kernel_constant_equals_host_constant(name):
         assert isinstance(host_value, int) and host_value == value, where
     else:
         assert np.float32(host_value) == np.float32(value), where
+
+
+# ------------------------------------------------- LSD-SLAM values outside constants.py ----
+def _resolve(where: str):
+    """The value ``where`` names (see lsd_facts_table.ELSEWHERE)."""
+    place, name = where.split(":")
+    if place.endswith((".cl", ".h")):
+        source = (kernel_dir() / place.removeprefix("kernels/")).read_text()
+        defines = dict(re.findall(r"^#define (\w+)[ \t]+(\S+)", source, re.MULTILINE))
+        assert name in defines, f"{place} has no #define {name}"
+        text = defines[name]
+        assert _FLOAT.fullmatch(text), f"{place}: {name} = {text!r} is not a float literal"
+        return float(text[:-1])
+    value = importlib.import_module(place)
+    for part in re.findall(r"\.?(\w+)|\[(\d+)\]", "." + name):
+        attr, index = part
+        value = value[int(index)] if index else getattr(value, attr)
+    return value
+
+
+@pytest.mark.parametrize("where, table, section, tol", ELSEWHERE, ids=[r[0] for r in ELSEWHERE])
+def test_lsd_slam_value_outside_constants_py_equals_the_facts_sheet(where, table, section, tol):
+    value = _resolve(where)
+    msg = f"{where} = {value!r}, facts sheet {section}: {table!r}"
+    if tol:
+        assert abs(value - table) <= tol, msg
+    else:
+        assert _same(value, table), msg
 
 
 # ----------------------------------------------------------- the checks can fail ----
