@@ -167,3 +167,42 @@ def test_realtime_threads_track_map_and_optimise(runtime, loop_seq):
     assert sum(m.kind == "update" for m in system.map_records) > 5
     assert len(system.store) >= 2 and system.backend.stats.edges_tried >= 1
     assert len(system.store.frames) == 60
+
+
+def test_alignment_information_is_of_a_left_step_of_T_so_a_right_one_of_the_measurement(
+        runtime, loop_seq):
+    """The pose graph takes align_sim3's information as that of a RIGHT perturbation of the
+    measurement M = T^-1 (posegraph ``tangent="right"``): the LM loop steps T (A -> B) on the
+    LEFT, T <- exp(d) T, so M <- M exp(-d). Checked on a real alignment of two rendered
+    keyframes, along the scale axis sigma (the 7th of lsdflow's (v, w, sigma)), where left and
+    right steps differ most (a left step also scales the translation) and the summed weighted
+    error is smooth enough for a second difference: it matches d^2 H_77 for the left step of T and
+    is far off for the right step. Measured at level 2 on 2026-12-17 (AMD EPYC, PoCL 3.0), for
+    |d| = 0.5 and 2 / sqrt(H_77): ratio 1.06 and 0.81 (left), 10.2 and 14.6 (right). Along the
+    other axes the error is too rough at such small steps (the depth residual reads the target at
+    the ROUNDED pixel, facts 5) for a second difference to mean anything."""
+    from lsdflow.sim3.align import Sim3DeviceEvaluator, align_sim3, pipeline_for
+
+    system = build_system(runtime, loop_seq.camera, "track", "dataset")
+    for i in range(40):
+        system.process(loop_seq[i])
+    system.close()
+    a, b = [kf for kf in system.store][:2]
+    ra, rb = system.backend.references[a.id], system.backend.references[b.id]
+    out = align_sim3(runtime, ra, rb, b.pose.inverse() @ a.pose, max_level=4, min_level=2)
+    assert not out.diverged
+    h = float(out.information[6, 6])
+    ev = Sim3DeviceEvaluator(pipeline_for(runtime), ra, rb)
+
+    def total(T):
+        r = ev.evaluate(2, T.R, T.t, T.s)
+        return r.error * (r.n_in + r.n_depth)
+
+    e0 = total(out.T)
+    for k in (0.5, 2.0):
+        d = np.zeros(7)
+        d[6] = k / np.sqrt(h)
+        left = 0.5 * (total(Sim3.exp(d) @ out.T) + total(Sim3.exp(-d) @ out.T) - 2.0 * e0)
+        right = 0.5 * (total(out.T @ Sim3.exp(d)) + total(out.T @ Sim3.exp(-d)) - 2.0 * e0)
+        assert 0.55 < left / (d[6] ** 2 * h) < 1.5
+        assert right / (d[6] ** 2 * h) > 3.0
