@@ -7,9 +7,10 @@ Files (all written through host/io.py, i.e. atomically):
 * ``keyframes/<id>_idepth.npy`` / ``<id>_var.npy``: float32, image size, NaN where the keyframe has
   no estimate (the smoothed inverse depth and its variance that tracking uses, LSD-SLAM's setDepth);
 * ``keyframes/<id>_idepth.png``: the inverse depth colour-coded (near = red, far = blue) over the
-  grey keyframe image;
+  grey keyframe image, with a colour bar in 1/m (metric maps) or the monocular map's units; grey
+  pixels have no estimate (:func:`lsdflow.plots.plot_inverse_depth`);
 * ``scan_heatmap.png``: how often each keyframe pixel needed an epipolar scan over the run
-  (thesis Fig. 5.10), accumulated on the device.
+  (thesis Fig. 5.10), accumulated on the device (:func:`lsdflow.plots.plot_scan_heatmap`).
 
 Depth evaluation against a depth image: share of pixels with an estimate, and the median and
 90th percentile of |rho - rho_gt| / rho_gt over pixels that have both.
@@ -18,10 +19,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 
-from .io import save_npy, write_image, write_text
+from .io import save_npy, write_text
 
 
 def depth_error_stats(idepth: np.ndarray, depth_gt: np.ndarray | None, scale: float = 1.0) -> dict:
@@ -49,43 +49,17 @@ def depth_error_stats(idepth: np.ndarray, depth_gt: np.ndarray | None, scale: fl
     return out
 
 
-def colourise(idepth: np.ndarray, image: np.ndarray) -> np.ndarray:
-    """BGR image: grey keyframe with valid inverse depths colour-coded by a jet map."""
-    grey = np.clip(np.asarray(image, np.float32), 0, 255).astype(np.uint8)
-    out = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
-    has = np.isfinite(idepth)
-    if np.any(has):
-        v = idepth[has]
-        lo, hi = np.percentile(v, 2), np.percentile(v, 98)
-        t = np.clip((idepth - lo) / max(hi - lo, 1e-9), 0, 1)
-        t = np.where(has, t, 0)
-        jet = cv2.applyColorMap((t * 255).astype(np.uint8), cv2.COLORMAP_JET)
-        out[has] = jet[has]
-    return out
-
-
-def heatmap_image(counts: np.ndarray) -> np.ndarray:
-    """Scan counts per pixel as a colour image with a scale bar (log-ish normalisation)."""
-    c = np.asarray(counts, np.float64)
-    top = max(float(c.max()), 1.0)
-    t = np.sqrt(c / top)
-    img = cv2.applyColorMap((t * 255).astype(np.uint8), cv2.COLORMAP_INFERNO)
-    h, w = c.shape
-    bar = np.zeros((28, w, 3), np.uint8)
-    ramp = cv2.applyColorMap(np.tile(np.linspace(0, 255, w).astype(np.uint8), (12, 1)), cv2.COLORMAP_INFERNO)
-    bar[2:14] = ramp
-    cv2.putText(bar, "0", (2, 26), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1)
-    label = f"{int(top)} scans"
-    cv2.putText(bar, label, (w - 8 * len(label), 26), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1)
-    return np.vstack([img, bar])
-
-
 def write_keyframe(folder: Path, kf_id: int, idepth: np.ndarray, var: np.ndarray,
-                   image: np.ndarray) -> None:
+                   image: np.ndarray, metric: bool = False) -> None:
+    """The keyframe's ``.npy`` files and its inverse-depth plot (:func:`lsdflow.plots.
+    plot_inverse_depth`: colour bar in 1/m when ``metric``, else in the monocular map's units)."""
+    from .plots import plot_inverse_depth
+
     folder = Path(folder)
     save_npy(folder / f"{kf_id}_idepth.npy", np.asarray(idepth, np.float32))
     save_npy(folder / f"{kf_id}_var.npy", np.asarray(var, np.float32))
-    write_image(folder / f"{kf_id}_idepth.png", colourise(idepth, image))
+    plot_inverse_depth(folder / f"{kf_id}_idepth.png", idepth, image, metric,
+                       f"keyframe {kf_id}: inverse depth" + ("" if metric else " (monocular scale)"))
 
 
 def write_keyframe_list(path: Path, rows: list[tuple[int, float, np.ndarray]]) -> None:

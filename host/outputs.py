@@ -140,8 +140,8 @@ def write_outputs(out_dir: str | Path, system, sequence, run_info: dict, wall_s:
     """
     from . import plots
     from .evaluate import write_tum_trajectory
-    from .io import staged_outputs, write_image, write_json
-    from .mapping_io import heatmap_image, write_keyframe, write_keyframe_list
+    from .io import staged_outputs, write_json
+    from .mapping_io import write_keyframe, write_keyframe_list
 
     records = system.records
     maps = system.depth_source.maps
@@ -197,15 +197,22 @@ def write_outputs(out_dir: str | Path, system, sequence, run_info: dict, wall_s:
             write_keyframe_list(stage / "keyframes.txt",
                                 [(kf.id, kf.timestamp, np.array(tum_row(kf.pose))) for kf in finished])
             for kf in finished:
-                write_keyframe(stage / "keyframes", kf.id, kf.idepth, kf.var, kf.image)
-            write_image(stage / "scan_heatmap.png", heatmap_image(heat))
+                write_keyframe(stage / "keyframes", kf.id, kf.idepth, kf.var, kf.image,
+                               metric=system.pose_source.metric)
+            plots.plot_scan_heatmap(stage / "scan_heatmap.png", heat)
             if updates:
                 plots.plot_series(stage / "mapping_ms.png", [m.frame_index for m in updates],
-                                  {"map_ms": [m.ms for m in updates]}, "mapping time per keyframe update",
-                                  "frame", "ms")
-        plots.plot_trajectories(stage / "trajectory.png", named, "trajectory (top view)")
+                                  {"keyframe update (observe, fill, regularise, setDepth)":
+                                   [m.ms for m in updates]}, "mapping time per keyframe update",
+                                  "frame (the reference frame of the update)", "time [ms]")
+        metric_view = system.pose_source.metric or not maps or "ground truth" in named
+        plots.plot_trajectories(stage / "trajectory.png", named, "trajectory (top view)",
+                                unit="m" if metric_view else "map units")
         plots.plot_series(stage / "tracking_ms.png", [r.index for r in records],
-                          {"track_ms": [r.track_ms for r in records]}, track_title, "frame", "ms")
+                          {"tracking (LM iterations)": [r.track_ms if r.evaluations else np.nan
+                                                        for r in records],
+                           "image pyramid": [r.pyramid_ms for r in records]},
+                          track_title, "frame", "time [ms]")
         write_json(stage / "eval.json", ev)
         write_json(stage / "stats.json", stats)
     return result

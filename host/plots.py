@@ -1,228 +1,60 @@
-"""Result plots drawn with OpenCV only (no matplotlib): trajectory top views and per-frame curves.
+"""Result plots, drawn with matplotlib (Agg, no display): trajectory top views, per-frame timing
+curves and keyframe inverse-depth maps.
 
-What this module is for: quick-look PNGs next to a run's results (``trajectory.png``,
-``tracking_ms.png``, ...), written atomically with :func:`lsdflow.io.write_image`.
+What this module is for: PNGs next to a run's results (``trajectory.png``, ``tracking_ms.png``,
+``mapping_ms.png``, ``keyframes/<id>_idepth.png``), written atomically with
+:func:`lsdflow.io.write_image` (the figure is rendered into an array first).
 
 Conventions
 -----------
-* Images are BGR uint8, white background; ``size`` is ``(width, height)`` in pixels.
-* :func:`plot_trajectories` draws metric positions with EQUAL scale on both axes (a top view is a
-  map); ``plane`` names the horizontal then the vertical axis, e.g. ``'xz'``: x to the right,
-  z upwards. Every trajectory gets its own colour from a fixed palette (in dict order), a filled
-  circle at its first point and a small square at its last.
-* :func:`plot_series` draws curves over a shared x axis with independent axis scales.
-* Non-finite values (nan, inf) are left out: a polyline breaks there. Degenerate input (no data,
-  a single point, a zero range) still gives a valid plot: the axis range is widened around the
-  data.
-* Grid lines sit at "nice" steps (1, 2 or 5 times a power of ten) and carry tick labels.
+* ``size`` is ``(width, height)`` in pixels; the PNG has exactly that size.
+* :func:`plot_trajectories` draws positions with EQUAL scale on both axes (a top view is a map);
+  ``plane`` names the horizontal then the vertical axis, e.g. ``'xz'``: x to the right, z upwards.
+  Every trajectory gets its own colour (in dict order); its first pose is marked with a circle
+  and its last with a square, and the legend says so.
+* :func:`plot_series` draws curves over a shared x axis; the legend names every curve and, for
+  each, its median; axis labels carry the units.
+* :func:`plot_inverse_depth` shows a keyframe's inverse depth over its grey image with a colour
+  bar: in 1/m for a metric map, in the map's own (arbitrary, monocular) units otherwise; pixels
+  without an estimate show the grey image, and the caption says so.
+* Non-finite values (nan, inf) are left out: a curve breaks there. Degenerate input (no data, a
+  single point, a zero range) still gives a valid plot.
 """
 from __future__ import annotations
 
-import math
 import os
-from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Mapping
 
-import cv2
 import numpy as np
 
 from lsdflow.io import write_image
 
+#: default figure size (width, height) in pixels
 DEFAULT_SIZE = (900, 700)
+_DPI = 100
 
-# Tableau-10 colours, as BGR.
-PALETTE: tuple[tuple[int, int, int], ...] = (
-    (180, 119, 31), (14, 127, 255), (44, 160, 44), (40, 39, 214), (189, 103, 148),
-    (75, 86, 140), (194, 119, 227), (127, 127, 127), (34, 189, 188), (207, 190, 23),
-)
-
-_FONT = cv2.FONT_HERSHEY_SIMPLEX
-_BLACK = (0, 0, 0)
-_GRID = (225, 225, 225)
-_WHITE = (255, 255, 255)
-_MARGIN_LEFT, _MARGIN_RIGHT, _MARGIN_TOP, _MARGIN_BOTTOM = 90, 25, 45, 65
-_SUBPIXEL_BITS = 4  # cv2 drawing with fractional coordinates: shift = 4 -> 1/16 pixel
+_PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 
 
-@dataclass(frozen=True)
-class _Axes:
-    """Maps data coordinates to pixels in the plot rectangle [left, right] x [top, bottom]."""
+def _figure(size: tuple[int, int]):
+    import matplotlib
 
-    x0: float
-    x1: float
-    y0: float
-    y1: float
-    left: int
-    top: int
-    right: int
-    bottom: int
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    def to_px(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        u = self.left + (np.asarray(x, dtype=np.float64) - self.x0) / (self.x1 - self.x0) * (self.right - self.left)
-        v = self.bottom - (np.asarray(y, dtype=np.float64) - self.y0) / (self.y1 - self.y0) * (self.bottom - self.top)
-        return np.stack((u, v), axis=-1)
+    w, h = size
+    fig = Figure(figsize=(w / _DPI, h / _DPI), dpi=_DPI)
+    FigureCanvasAgg(fig)
+    return fig
 
 
-def _finite_range(values: Sequence[np.ndarray]) -> tuple[float, float] | None:
-    finite = [v[np.isfinite(v)] for v in values]
-    finite = [v for v in finite if v.size]
-    if not finite:
-        return None
-    return float(min(v.min() for v in finite)), float(max(v.max() for v in finite))
-
-
-def _padded(rng: tuple[float, float] | None, pad_frac: float = 0.05, min_half: float = 0.5) -> tuple[float, float]:
-    """Widen a data range by ``pad_frac`` each side; a zero or missing range becomes +-min_half."""
-    if rng is None:
-        return -min_half, min_half
-    lo, hi = rng
-    span = hi - lo
-    if span <= 1e-12 * max(1.0, abs(lo), abs(hi)):
-        centre = 0.5 * (lo + hi)
-        half = max(min_half, 0.05 * abs(centre))
-        return centre - half, centre + half
-    return lo - pad_frac * span, hi + pad_frac * span
-
-
-def _nice_step(span: float, target_ticks: int) -> float:
-    raw = span / max(target_ticks, 1)
-    power = 10.0 ** math.floor(math.log10(raw))
-    for m in (1.0, 2.0, 5.0, 10.0):
-        if m * power >= raw:
-            return m * power
-    return 10.0 * power
-
-
-def _ticks(lo: float, hi: float, target_ticks: int) -> tuple[np.ndarray, float]:
-    step = _nice_step(hi - lo, target_ticks)
-    first = math.ceil(lo / step - 1e-9)
-    last = math.floor(hi / step + 1e-9)
-    return np.arange(first, last + 1) * step, step
-
-
-def _tick_label(value: float, step: float) -> str:
-    decimals = max(0, -int(math.floor(math.log10(step) + 1e-9)))
-    text = f"{value:.{decimals}f}"
-    if float(text) == 0.0:
-        text = f"{0.0:.{decimals}f}"  # no "-0.0"
-    return text
-
-
-def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float = 0.45,
-          color: tuple[int, int, int] = _BLACK, thickness: int = 1, anchor: str = "left") -> None:
-    """putText with horizontal anchoring ('left', 'center', 'right'); org is the baseline point."""
-    (w, _), _ = cv2.getTextSize(text, _FONT, scale, thickness)
-    x, y = org
-    if anchor == "center":
-        x -= w // 2
-    elif anchor == "right":
-        x -= w
-    cv2.putText(img, text, (int(x), int(y)), _FONT, scale, color, thickness, cv2.LINE_AA)
-
-
-def _vertical_text(img: np.ndarray, text: str, centre: tuple[int, int], scale: float = 0.5) -> None:
-    """Draw text rotated by 90 degrees (reading upwards), centred on ``centre``."""
-    (w, h), base = cv2.getTextSize(text, _FONT, scale, 1)
-    patch = np.full((h + base + 4, w + 4, 3), 255, dtype=np.uint8)
-    cv2.putText(patch, text, (2, h + 2), _FONT, scale, _BLACK, 1, cv2.LINE_AA)
-    patch = cv2.rotate(patch, cv2.ROTATE_90_COUNTERCLOCKWISE)
-    ph, pw = patch.shape[:2]
-    x = max(0, centre[0] - pw // 2)
-    y = max(0, centre[1] - ph // 2)
-    x_end = min(img.shape[1], x + pw)
-    y_end = min(img.shape[0], y + ph)
-    img[y:y_end, x:x_end] = np.minimum(img[y:y_end, x:x_end], patch[: y_end - y, : x_end - x])
-
-
-def _new_canvas(size: tuple[int, int]) -> np.ndarray:
-    width, height = int(size[0]), int(size[1])
-    min_w = _MARGIN_LEFT + _MARGIN_RIGHT + 50
-    min_h = _MARGIN_TOP + _MARGIN_BOTTOM + 50
-    if width < min_w or height < min_h:
-        raise ValueError(f"plot size {size} is too small (at least {min_w}x{min_h})")
-    return np.full((height, width, 3), 255, dtype=np.uint8)
-
-
-def _plot_rect(img: np.ndarray) -> tuple[int, int, int, int]:
-    h, w = img.shape[:2]
-    return _MARGIN_LEFT, _MARGIN_TOP, w - _MARGIN_RIGHT, h - _MARGIN_BOTTOM
-
-
-def _draw_frame(img: np.ndarray, ax: _Axes, title: str, xlabel: str, ylabel: str) -> None:
-    """Grid, tick labels, the plot box, axis labels and the title."""
-    width_px = ax.right - ax.left
-    height_px = ax.bottom - ax.top
-    xt, xstep = _ticks(ax.x0, ax.x1, max(2, width_px // 90))
-    yt, ystep = _ticks(ax.y0, ax.y1, max(2, height_px // 60))
-    for x in xt:
-        u = int(round(float(ax.to_px(x, ax.y0)[0])))
-        cv2.line(img, (u, ax.top), (u, ax.bottom), _GRID, 1)
-        cv2.line(img, (u, ax.bottom), (u, ax.bottom + 5), _BLACK, 1)
-        _text(img, _tick_label(float(x), xstep), (u, ax.bottom + 20), anchor="center")
-    for y in yt:
-        v = int(round(float(ax.to_px(ax.x0, y)[1])))
-        cv2.line(img, (ax.left, v), (ax.right, v), _GRID, 1)
-        cv2.line(img, (ax.left - 5, v), (ax.left, v), _BLACK, 1)
-        _text(img, _tick_label(float(y), ystep), (ax.left - 8, v + 5), anchor="right")
-    cv2.rectangle(img, (ax.left, ax.top), (ax.right, ax.bottom), _BLACK, 1)
-    _text(img, xlabel, ((ax.left + ax.right) // 2, img.shape[0] - 15), scale=0.5, anchor="center")
-    _vertical_text(img, ylabel, (18, (ax.top + ax.bottom) // 2))
-    _text(img, title, (img.shape[1] // 2, 28), scale=0.65, anchor="center")
-
-
-def _draw_legend(img: np.ndarray, ax: _Axes, names: Sequence[str]) -> None:
-    """A boxed legend in the top-right corner of the plot rectangle."""
-    if not names:
-        return
-    scale, row_h, swatch = 0.45, 20, 22
-    text_w = max(cv2.getTextSize(n, _FONT, scale, 1)[0][0] for n in names)
-    box_w = swatch + 18 + text_w
-    box_h = row_h * len(names) + 8
-    x1 = ax.right - 8
-    x0 = max(ax.left + 1, x1 - box_w)
-    y0 = ax.top + 8
-    cv2.rectangle(img, (x0, y0), (x1, y0 + box_h), _WHITE, -1)
-    cv2.rectangle(img, (x0, y0), (x1, y0 + box_h), _BLACK, 1)
-    for k, name in enumerate(names):
-        y = y0 + 4 + row_h * k + row_h // 2
-        colour = PALETTE[k % len(PALETTE)]
-        cv2.line(img, (x0 + 6, y), (x0 + 6 + swatch, y), colour, 2, cv2.LINE_AA)
-        _text(img, name, (x0 + 12 + swatch, y + 5), scale=scale)
-
-
-def _polyline_segments(px: np.ndarray) -> list[np.ndarray]:
-    """Split (N, 2) pixel coordinates at non-finite rows; return int32 arrays in subpixel units."""
-    ok = np.all(np.isfinite(px), axis=1)
-    segments: list[np.ndarray] = []
-    start = None
-    for k in range(len(px) + 1):
-        if k < len(px) and ok[k]:
-            if start is None:
-                start = k
-        elif start is not None:
-            seg = np.round(px[start:k] * (1 << _SUBPIXEL_BITS)).astype(np.int32)
-            segments.append(seg)
-            start = None
-    return segments
-
-
-def _draw_curve(img: np.ndarray, px: np.ndarray, colour: tuple[int, int, int], thickness: int = 2) -> None:
-    for seg in _polyline_segments(px):
-        if len(seg) == 1:
-            cv2.circle(img, (int(seg[0, 0]), int(seg[0, 1])), 2 << _SUBPIXEL_BITS, colour, -1,
-                       cv2.LINE_AA, _SUBPIXEL_BITS)
-        else:
-            cv2.polylines(img, [seg.reshape(-1, 1, 2)], False, colour, thickness, cv2.LINE_AA, _SUBPIXEL_BITS)
-
-
-def _clip_to_plot(img: np.ndarray, background: np.ndarray, ax: _Axes) -> None:
-    """Restore everything outside the plot rectangle from ``background`` (curves stay inside)."""
-    mask = np.ones(img.shape[:2], dtype=bool)
-    mask[ax.top:ax.bottom + 1, ax.left:ax.right + 1] = False
-    img[mask] = background[mask]
-
-
-_PLANES = {"xz": (0, 2), "xy": (0, 1), "yz": (1, 2)}
+def _save(fig, path: str | os.PathLike) -> None:
+    """Render ``fig`` and write it as a BGR PNG of exactly the figure's pixel size."""
+    fig.canvas.draw()
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    bgr = np.ascontiguousarray(rgba[:, :, 2::-1])
+    write_image(path, bgr)
 
 
 def plot_trajectories(
@@ -231,48 +63,43 @@ def plot_trajectories(
     title: str,
     plane: str = "xz",
     size: tuple[int, int] = DEFAULT_SIZE,
+    unit: str = "m",
 ) -> None:
-    """Top view of one or more trajectories (equal metric scale on both axes), written as a PNG.
+    """Top view of one or more trajectories (equal scale on both axes), written as a PNG.
 
-    ``named_xyz`` maps a legend name to positions (N, 3) in metres; ``plane`` picks the
-    horizontal and vertical axes ('xz', 'xy' or 'yz').
+    ``named_xyz`` maps a legend name to positions (N, 3) in ``unit`` (metres, or "map units"
+    for a monocular map without an alignment); ``plane`` picks the horizontal and vertical axes
+    ('xz', 'xy' or 'yz').
     """
     if plane not in _PLANES:
         raise ValueError(f"plane must be one of {tuple(_PLANES)}, got {plane!r}")
     ih, iv = _PLANES[plane]
-    curves: dict[str, np.ndarray] = {}
-    for name, xyz in named_xyz.items():
-        arr = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
-        curves[name] = arr[:, [ih, iv]]
-
-    img = _new_canvas(size)
-    left, top, right, bottom = _plot_rect(img)
-    hx = _padded(_finite_range([c[:, 0] for c in curves.values()]))
-    vy = _padded(_finite_range([c[:, 1] for c in curves.values()]))
-    # Equal scale: widen the narrower range so that metres per pixel match on both axes.
-    mpp = max((hx[1] - hx[0]) / (right - left), (vy[1] - vy[0]) / (bottom - top))
-    cx, cy = 0.5 * (hx[0] + hx[1]), 0.5 * (vy[0] + vy[1])
-    half_w, half_h = 0.5 * mpp * (right - left), 0.5 * mpp * (bottom - top)
-    ax = _Axes(cx - half_w, cx + half_w, cy - half_h, cy + half_h, left, top, right, bottom)
-
-    names = list(curves)
-    _draw_frame(img, ax, title, f"{plane[0]} [m]", f"{plane[1]} [m]")
-    background = img.copy()
-    for k, name in enumerate(names):
-        colour = PALETTE[k % len(PALETTE)]
-        px = ax.to_px(curves[name][:, 0], curves[name][:, 1])
-        _draw_curve(img, px, colour)
-        finite = px[np.all(np.isfinite(px), axis=1)]
-        if finite.size:
-            s = np.round(finite[0] * (1 << _SUBPIXEL_BITS)).astype(int)
-            cv2.circle(img, (int(s[0]), int(s[1])), 6 << _SUBPIXEL_BITS, colour, -1, cv2.LINE_AA, _SUBPIXEL_BITS)
-            cv2.circle(img, (int(s[0]), int(s[1])), 6 << _SUBPIXEL_BITS, _BLACK, 1, cv2.LINE_AA, _SUBPIXEL_BITS)
-            e = np.round(finite[-1]).astype(int)
-            cv2.rectangle(img, (int(e[0]) - 4, int(e[1]) - 4), (int(e[0]) + 4, int(e[1]) + 4), colour, -1)
-    _clip_to_plot(img, background, ax)
-    cv2.rectangle(img, (ax.left, ax.top), (ax.right, ax.bottom), _BLACK, 1)
-    _draw_legend(img, ax, names)
-    write_image(path, img)
+    fig = _figure(size)
+    ax = fig.add_subplot(1, 1, 1)
+    any_point = False
+    for k, (name, xyz) in enumerate(named_xyz.items()):
+        arr = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)[:, [ih, iv]]
+        colour = f"C{k % 10}"
+        ax.plot(arr[:, 0], arr[:, 1], "-", color=colour, lw=1.6, label=name)
+        finite = arr[np.all(np.isfinite(arr), axis=1)]
+        if len(finite):
+            any_point = True
+            ax.plot(*finite[0], "o", color=colour, ms=9, mec="black", mew=0.8)
+            ax.plot(*finite[-1], "s", color=colour, ms=8, mec="black", mew=0.8)
+    # marker meanings, once, in the legend
+    ax.plot([], [], "o", color="white", mec="black", ms=9, label="start (first frame)")
+    ax.plot([], [], "s", color="white", mec="black", ms=8, label="end (last frame)")
+    ax.set_aspect("equal", adjustable="datalim")
+    if not any_point:
+        ax.set_xlim(-1, 1)
+        ax.set_ylim(-1, 1)
+    ax.set_xlabel(f"{plane[0]} [{unit}]")
+    ax.set_ylabel(f"{plane[1]} [{unit}]")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=9, framealpha=0.85)
+    fig.tight_layout()
+    _save(fig, path)
 
 
 def plot_series(
@@ -284,9 +111,10 @@ def plot_series(
     ylabel: str,
     size: tuple[int, int] = DEFAULT_SIZE,
 ) -> None:
-    """Curves ``y(x)`` (e.g. per-frame tracking time or error) over a shared x, written as a PNG.
+    """Curves ``y(x)`` (e.g. per-frame tracking time) over a shared x, written as a PNG.
 
     Every array in ``series`` must have the length of ``x``; non-finite values break the curve.
+    The legend gives each curve's name and median.
     """
     xs = np.asarray(x, dtype=np.float64).reshape(-1)
     ys: dict[str, np.ndarray] = {}
@@ -295,20 +123,81 @@ def plot_series(
         if arr.size != xs.size:
             raise ValueError(f"series {name!r} has {arr.size} values but x has {xs.size}")
         ys[name] = arr
+    fig = _figure(size)
+    ax = fig.add_subplot(1, 1, 1)
+    unit = ylabel.split("[")[-1].rstrip("]") if "[" in ylabel else ylabel
+    for k, (name, y) in enumerate(ys.items()):
+        ok = np.isfinite(y) & np.isfinite(xs)
+        med = f", median {np.median(y[ok]):.3g} {unit}" if ok.any() else ", no values"
+        ax.plot(xs, y, "-", color=f"C{k % 10}", lw=1.4, marker="." if xs.size < 60 else None,
+                label=f"{name}{med}")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    if ys:
+        ax.legend(loc="best", fontsize=9, framealpha=0.85)
+    fig.tight_layout()
+    _save(fig, path)
 
-    img = _new_canvas(size)
-    left, top, right, bottom = _plot_rect(img)
-    x_used = [xs[np.isfinite(y)] for y in ys.values()] or [xs]
-    hx = _padded(_finite_range(x_used), pad_frac=0.02)
-    vy = _padded(_finite_range([y[np.isfinite(xs)] for y in ys.values()]), pad_frac=0.08)
-    ax = _Axes(hx[0], hx[1], vy[0], vy[1], left, top, right, bottom)
 
-    names = list(ys)
-    _draw_frame(img, ax, title, xlabel, ylabel)
-    background = img.copy()
-    for k, name in enumerate(names):
-        _draw_curve(img, ax.to_px(xs, ys[name]), PALETTE[k % len(PALETTE)])
-    _clip_to_plot(img, background, ax)
-    cv2.rectangle(img, (ax.left, ax.top), (ax.right, ax.bottom), _BLACK, 1)
-    _draw_legend(img, ax, names)
-    write_image(path, img)
+def plot_inverse_depth(
+    path: str | os.PathLike,
+    idepth: np.ndarray,
+    image: np.ndarray,
+    metric: bool,
+    title: str,
+    size: tuple[int, int] | None = None,
+) -> None:
+    """A keyframe's inverse depth (NaN = no estimate) over its grey image, with a colour bar.
+
+    ``metric``: the map is in metres (ground-truth poses, dataset depth), the bar in 1/m;
+    otherwise in the map's own units (monocular: the first keyframe fixes an arbitrary scale).
+    The colour range is the 2nd..98th percentile of the estimates; pixels without an estimate
+    show the grey image.
+    """
+    idepth = np.asarray(idepth, np.float64)
+    h, w = idepth.shape
+    if size is None:
+        size = (max(480, w + 200), max(300, h + 110))
+    fig = _figure(size)
+    ax = fig.add_axes((0.02, 0.1, 0.78, 0.8))
+    ax.imshow(np.asarray(image, np.float64), cmap="gray", vmin=0, vmax=255, interpolation="nearest")
+    has = np.isfinite(idepth)
+    n = int(np.count_nonzero(has))
+    if n:
+        lo, hi = np.percentile(idepth[has], [2, 98])
+        if not hi > lo:
+            lo, hi = lo - 0.5, hi + 0.5
+        shown = np.ma.masked_where(~has, idepth)
+        im = ax.imshow(shown, cmap="jet", vmin=lo, vmax=hi, interpolation="nearest")
+        cax = fig.add_axes((0.83, 0.1, 0.03, 0.8))
+        bar = fig.colorbar(im, cax=cax)
+        bar.set_label("inverse depth [1/m]" if metric else
+                      "inverse depth [relative units, monocular scale]")
+    ax.set_axis_off()
+    ax.set_title(title, fontsize=10)
+    fig.text(0.02, 0.03, f"{100 * n / idepth.size:.0f} % of pixels estimated (colour); grey: no "
+             "estimate (the keyframe image)", fontsize=9)
+    _save(fig, path)
+
+
+def plot_scan_heatmap(path: str | os.PathLike, counts: np.ndarray,
+                      size: tuple[int, int] | None = None) -> None:
+    """How often each keyframe pixel needed an epipolar scan over the run (thesis Fig. 5.10),
+    with a colour bar in scans (square-root scale: the few hot pixels do not hide the rest)."""
+    from matplotlib.colors import PowerNorm
+
+    c = np.asarray(counts, np.float64)
+    h, w = c.shape
+    if size is None:
+        size = (max(480, w + 200), max(300, h + 90))
+    fig = _figure(size)
+    ax = fig.add_axes((0.02, 0.05, 0.78, 0.85))
+    im = ax.imshow(c, cmap="inferno", norm=PowerNorm(0.5, vmin=0, vmax=max(float(c.max()), 1.0)),
+                   interpolation="nearest")
+    ax.set_axis_off()
+    ax.set_title(f"epipolar scans per pixel over the run ({int(c.sum())} in all)", fontsize=10)
+    bar = fig.colorbar(im, cax=fig.add_axes((0.83, 0.05, 0.03, 0.85)))
+    bar.set_label("scans per pixel (square-root scale)")
+    _save(fig, path)

@@ -105,7 +105,8 @@ def test_keyframe_depth_arrays_are_float32_with_nan_where_there_is_no_estimate(g
         assert np.all(np.isfinite(var[~none]))
         assert 0.2 < 1 - none.mean() < 0.9, f"coverage {1 - none.mean():.3f}"
         png = cv2.imread(str(gt_out / "keyframes" / f"{kf_id}_idepth.png"), cv2.IMREAD_UNCHANGED)
-        assert png is not None and png.shape == (H, W, 3)
+        # the image with a colour bar and a caption around it (host/plots.py)
+        assert png is not None and png.ndim == 3 and png.shape[0] >= H and png.shape[1] >= W
 
 
 def test_eval_json_has_the_depth_section_per_keyframe(gt_out):
@@ -145,8 +146,8 @@ def test_stats_json_has_per_update_statistics(gt_out):
 
 def test_scan_heatmap_is_an_image_of_the_keyframe_size_with_a_scale_bar(gt_out):
     img = cv2.imread(str(gt_out / "scan_heatmap.png"), cv2.IMREAD_UNCHANGED)
-    assert img is not None and img.ndim == 3 and img.shape[1] == W and img.shape[0] > H
-    assert img[:H].std() > 0, "not a blank image"
+    assert img is not None and img.ndim == 3 and img.shape[1] > W and img.shape[0] > H
+    assert img.std() > 0, "not a blank image"
 
 
 # -------------------------------------------------------------------------- monocular run ----
