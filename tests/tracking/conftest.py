@@ -310,8 +310,9 @@ def banked_sums(terms: np.ndarray, compute_units: int, n_blk: int, unroll: int,
     The reference (track_accumulate) gives the exact float64 sums; the kernel adds float32
     summands into TRACK_BANKS partial sums (lane l of block i into lane-bank set i mod
     (banks / unroll)), then adds the sets in order and the lanes in order (accumulate.cl's
-    track_acc_add, kernels/common/banked.h's lsd_banked_finish). This replays exactly that, every operation in float32 in
-    the kernel's order (FP_CONTRACT OFF), so on PoCL the kernel's sums must have the same bits.
+    track_acc_add, kernels/common/banked.h's lsd_banked_finish). This replays exactly that,
+    every operation in float32 in the kernel's order (FP_CONTRACT OFF), so on PoCL the kernel's
+    sums must have the same bits.
     The summands are formed as in track_acc_add: J zeroed outside the image, w J_i J_j as
     (w J_i) J_j, w r J_i as (w r) J_i, w r r, usage and the three counts (r, w, usage are not
     masked there: the residual stage makes them 0 outside the image).
