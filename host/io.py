@@ -205,6 +205,7 @@ def staged_outputs(out_dir: str | os.PathLike, replaces: tuple[str, ...] = ()) -
         if created:
             shutil.rmtree(out_dir, ignore_errors=True)
         raise InputError(f"output folder {out_dir}: cannot write there ({_os_message(exc)})") from None
+    restore = _terminate_raises()
     try:
         yield stage
         for name in replaces:
@@ -223,4 +224,24 @@ def staged_outputs(out_dir: str | os.PathLike, replaces: tuple[str, ...] = ()) -
         if created:
             shutil.rmtree(out_dir, ignore_errors=True)
         raise
+    finally:
+        restore()
     shutil.rmtree(stage, ignore_errors=True)
+
+
+def _terminate_raises():
+    """While outputs are staged, SIGTERM (``kill``, a job scheduler's stop) raises SystemExit so
+    that the staging folder is removed on the way out; returns the function that puts the
+    previous handler back. (SIGKILL cannot be caught: the next run into the folder removes
+    what it left, :func:`remove_stale_stages`.) Only the main thread may set handlers."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def on_term(signum, frame):
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    return lambda: signal.signal(signal.SIGTERM, previous)

@@ -314,3 +314,20 @@ def test_bench_compare_kernel_tree_that_does_not_build(small, tmp_path, capfd):
     rc = main(["bench", "--what", "mapping", str(small), "--frames", "2", "--repeats", "1",
                "--reference-frames", "0", "--compare", "base=", "--compare", f"broken=@{tree}"])
     assert_clean_error(rc, capfd, None, f"kernel tree {tree}", str(broken), "error:")
+
+
+def test_a_terminated_write_leaves_no_staging_folder(tmp_path):
+    """SIGTERM while the outputs are staged: the staging folder goes, and so does the --out that
+    the write created."""
+    import signal
+
+    from lsdflow.io import staged_outputs
+
+    out = tmp_path / "out"
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(SystemExit):
+        with staged_outputs(out) as stage:
+            (stage / "trajectory.txt").write_text("half\n")
+            os.kill(os.getpid(), signal.SIGTERM)
+    assert not out.exists()
+    assert signal.getsignal(signal.SIGTERM) is before  # the previous handler is back
