@@ -82,6 +82,14 @@ PERMAREF_SETTINGS = TrackerSettings(max_its=(0, 0, 0, 0, 5), lambda_initial=0.0,
                                     convergence_eps=0.98, min_level=4, max_level=4)
 
 
+def _percentiles(values) -> dict:
+    a = np.asarray(values, np.float64)
+    if a.size == 0:
+        return {}
+    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
+            "p99": float(np.percentile(a, 99)), "mean": float(a.mean()), "max": float(a.max())}
+
+
 @dataclass
 class BackendStats:
     """What the back end did (``stats.json``)."""
@@ -98,7 +106,6 @@ class BackendStats:
     searches: list = field(default_factory=list)
 
     def as_json(self) -> dict:
-        from .outputs import _percentiles
         return {"keyframes": self.keyframes, "edges_tried": self.edges_tried,
                 "edges_accepted": self.edges_accepted, "loop_edges": self.loop_edges,
                 "parent_fallbacks": self.parent_fallbacks, "optimizations": self.optimizations,

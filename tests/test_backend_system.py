@@ -81,8 +81,13 @@ def test_monocular_loop_closes(runtime, loop_seq):
     assert not any(r.lost for r in system.records)
 
 
-def test_rgbd_loop_closes_with_the_scale_held(runtime, loop_seq):
-    system = _run(runtime, loop_seq, "dataset")
+@pytest.fixture(scope="module")
+def rgbd_run(runtime, loop_seq):
+    return _run(runtime, loop_seq, "dataset")
+
+
+def test_rgbd_loop_closes_with_the_scale_held(rgbd_run, loop_seq):
+    system = rgbd_run
     gap, ate = _gap_and_ate(system, loop_seq, "se3")
     assert gap < RGBD_GAP_MAX_M and ate < RGBD_ATE_MAX_M
     assert all(abs(kf.pose.s - 1.0) < 1e-9 for kf in system.store), "scale held at 1"
@@ -170,7 +175,7 @@ def test_realtime_threads_track_map_and_optimise(runtime, loop_seq):
 
 
 def test_alignment_information_is_of_a_left_step_of_T_so_a_right_one_of_the_measurement(
-        runtime, loop_seq):
+        runtime, rgbd_run):
     """The pose graph takes align_sim3's information as that of a RIGHT perturbation of the
     measurement M = T^-1 (posegraph ``tangent="right"``): the LM loop steps T (A -> B) on the
     LEFT, T <- exp(d) T, so M <- M exp(-d). Checked on a real alignment of two rendered
@@ -183,10 +188,7 @@ def test_alignment_information_is_of_a_left_step_of_T_so_a_right_one_of_the_meas
     the ROUNDED pixel, facts 5) for a second difference to mean anything."""
     from lsdflow.sim3.align import Sim3DeviceEvaluator, align_sim3, pipeline_for
 
-    system = build_system(runtime, loop_seq.camera, "track", "dataset")
-    for i in range(40):
-        system.process(loop_seq[i])
-    system.close()
+    system = rgbd_run
     a, b = [kf for kf in system.store][:2]
     ra, rb = system.backend.references[a.id], system.backend.references[b.id]
     out = align_sim3(runtime, ra, rb, b.pose.inverse() @ a.pose, max_level=4, min_level=2)

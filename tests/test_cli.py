@@ -301,7 +301,8 @@ def test_run_on_a_synthetic_sequence_writes_all_outputs_with_small_ate(synth_seq
     out = tmp_path / "out"
     assert run(synth_seq, out, "--depth-source", "dataset") == 0
     assert sorted(p.name for p in out.iterdir()) == [
-        "eval.json", "stats.json", "tracking_ms.png", "trajectory.png", "trajectory.txt"]
+        "eval.json", "graph.txt", "map.ply", "stats.json", "tracking_ms.png", "trajectory.png",
+        "trajectory.txt"]
     lines = [ln for ln in (out / "trajectory.txt").read_text().splitlines() if not ln.startswith("#")]
     assert len(lines) == 12 and all(len(ln.split()) == 8 for ln in lines)
     stats = json.loads((out / "stats.json").read_text())
