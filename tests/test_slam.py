@@ -226,7 +226,8 @@ def test_keyframe_change_scale_goes_into_the_new_keyframes_pose(track_run):
     """Facts 8.4 steps 6-7: the normalisation factor f becomes the scale of the new keyframe's
     Sim(3) pose relative to the old one (keyframe 0 has scale 1)."""
     change = [m for m in track_run.map_records if m.kind == "keyframe"][0]
-    assert change.stats["valid_after"] > 50000
+    # measured 174806 valid after the change on 2026-12-17 (AMD EPYC, PoCL 3.0): bound 1.4x below
+    assert change.stats["valid_after"] > 125000
     kf0, kf1 = track_run.finished[0], track_run.finished[1]
     assert kf0.pose.scale == 1.0 and kf1.id == change.keyframe_id == 1
     assert kf1.pose.scale == pytest.approx(change.stats["scale"], rel=1e-12)
@@ -249,6 +250,7 @@ def test_propagated_map_tracks_the_next_frame(runtime, seq, gt_poses, gt_run):
                                   normalize_scale=False)
     assert scale == 1.0
     idepth, _ = dm.host_depth()
+    # measured 0.517 on 2026-12-17 (AMD EPYC, PoCL 3.0): bound 1.3x below
     assert np.isfinite(idepth).mean() > 0.4, "most of the converged map survives propagation"
     tracking = TrackingPipeline(runtime)
     reference = dm.tracking_reference(tracking.compute_units, tracking.unroll)
