@@ -711,8 +711,11 @@ class Sim3Workload:
 class Tuner:
     """Times and checks points of one pipeline on one workload against one baseline."""
 
-    def __init__(self, workload, baseline: dict, repeats: int = 3):
+    def __init__(self, workload, baseline: dict, repeats: int = 3, accuracy: bool = False):
+        """``accuracy``: measure every point's distance from the float reference (the fixed-point
+        points' too, which costs a float reference run; float points always get it)."""
         self.w = workload
+        self.want_accuracy = bool(accuracy)
         self.pipeline = workload.pipeline
         self.table = table_of(self.pipeline)
         self.baseline = self.table.resolve(baseline)
@@ -778,7 +781,7 @@ class Tuner:
                     check = self.w.check_against_reference(values, raws, bool(fp), flags_too=False)
             out["check"] = "passed" if check is None else f"failed: {check}"
             acc = None
-            if 0 in self._anchors or not fp:
+            if self.want_accuracy or not fp:
                 try:
                     acc = self.w.accuracy(raws)
                 except Exception:  # noqa: BLE001 (accuracy is information only)
@@ -875,7 +878,8 @@ class SweepWorker:
                                       config.get("sim3_param") or [], rt.name, "--sim3-param",
                                       fp, size, folder, used)
             workload = Sim3Workload(rt, seq, frames, baseline, check_items)
-        self.tuner = Tuner(workload, baseline, int(config.get("repeats", 3)))
+        self.tuner = Tuner(workload, baseline, int(config.get("repeats", 3)),
+                           accuracy=config.get("precision") == "sweep")
         self.info = {"pipeline": pipeline, "device": rt.name, "fingerprint": fp,
                      "fingerprint_id": fingerprint_id(fp), "width": size[0], "height": size[1],
                      "sequence": str(path), "workload": workload.describe(),
@@ -947,6 +951,7 @@ def _context_key(info: dict, config: dict) -> str:
     ctx = {k: info[k] for k in ("pipeline", "fingerprint_id", "width", "height", "sequence",
                                 "workload", "baseline", "kernels")}
     ctx["repeats"] = config.get("repeats")
+    ctx["accuracy"] = config.get("precision") == "sweep"
     return hashlib.sha256(json.dumps(ctx, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -1208,8 +1213,8 @@ def plot_sweep(path: Path, out: dict) -> None:
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     fig.suptitle(f"lsdflow tune {out['pipeline']}: {len(out['points'])} points on "
-                 f"{out['device']} ({out['image_size']}); x: failed answer check, star: best, "
-                 "float points at 1e-12 in the Pareto plot (bit-exact)", fontsize=8)
+                 f"{out['device']} ({out['image_size']})\nx: failed answer check, star: best; "
+                 "Pareto plot: bit-exact float points at 1e-12", fontsize=8)
     fig.tight_layout()
     from .io import atomic_path
 
@@ -1355,6 +1360,7 @@ def _config(args, pipeline: str) -> dict:
             "max_frames": args.max_frames, "device": args.device, "repeats": args.repeats,
             "tuning": args.tuning, "param": args.param, "map_tuning": args.map_tuning,
             "map_param": args.map_param, "sim3_param": args.sim3_param,
+            "precision": args.precision,
             **({"check_items": args.check_items} if args.check_items else {})}
 
 

@@ -284,7 +284,7 @@ def test_bench_names_the_tuning_file_it_used(tiny_seq, tmp_path, monkeypatch, ca
 
 def test_mapping_workload_converts_the_caches_exactly(tiny_seq):
     """A fixed-point candidate runs the float capture's very updates: Q8.8 = 256 x grey level."""
-    w = tune.SweepWorker(_config(tiny_seq, "mapping", frames=3, check_items=1))
+    w = tune.SweepWorker(_config(tiny_seq, "mapping", frames=3, check_items=2))
     wl = w.tuner.w
     u = wl.updates[0]
     fp = bool(w.tuner.baseline["MAP_FIXED_POINT"])
@@ -295,6 +295,14 @@ def test_mapping_workload_converts_the_caches_exactly(tiny_seq):
     assert np.array_equal(fixed[0].astype(np.float64), flt[0].astype(np.float64) * 256.0)
     res = w.evaluate(w.tuner.baseline)
     assert res["status"] == "ok" and res["check"] == "passed", res
+    # the other precision: held to the reference run in that precision (its own anchor), and its
+    # distance from the float reference measured
+    w.tuner.want_accuracy = True
+    other = w.evaluate(dict(w.tuner.baseline, MAP_FIXED_POINT=int(not fp)))
+    assert other["status"] == "ok" and other["check"] == "passed", other
+    assert set(w.tuner._anchors) == {0, 1}
+    acc = other["accuracy"] if not fp else res["accuracy"]
+    assert acc is not None and 0 < acc["idepth_rel_err_median"] < 0.01
 
 
 def test_sim3_points_are_held_to_the_reference_bit_for_bit(tiny_seq):
