@@ -182,6 +182,11 @@ def write_outputs(out_dir: str | Path, system, sequence, run_info: dict, wall_s:
         stats["backend"] = backend.stats.as_json()
         stats["relocalisations"] = system.relocalisations
         stats["reactivations"] = system.reactivations
+        # keyframes.txt keeps its TUM columns; the optimised Sim(3) scale is here
+        stats["keyframe_poses_sim3"] = [
+            {"id": kf.id, "t": [float(v) for v in kf.pose.t],
+             "q": [float(v) for v in tum_row(kf.pose)[3:]], "scale": float(kf.pose.s)}
+            for kf in system.store]
         loops = loop_edge_curve(system, ev.get("trajectory") if isinstance(ev, dict) else None)
         if loops is not None:
             named = {**named, "loop edges": loops}

@@ -332,6 +332,7 @@ class SlamSystem:
         self._last_frame_to_kf = SE3()     #: the last tracked frame's pose relative to the keyframe
         self._keyframe_due = False
         self._tracking_lost = False
+        self._reloc_cursor = 0
 
     # --- views --------------------------------------------------------------------------------
     @property
@@ -418,13 +419,23 @@ class SlamSystem:
             order += [k for k in self.backend.neighbours_first(self._current.id)
                       if k != self._current.id and k in refs]
         last_world = self.store.world_pose(self.store.last_frame)
-        for k in order[:RELOCALIZE_TRIES_PER_FRAME]:
+        # the nearest half of the tries every frame; the other half rotates through the rest, so
+        # a long loss visits every keyframe (LSD-SLAM: one pass over all of them per frame)
+        half = RELOCALIZE_TRIES_PER_FRAME // 2
+        near, rest = order[:half], order[half:]
+        if rest:
+            c = self._reloc_cursor % len(rest)
+            rest = rest[c:] + rest[:c]
+            self._reloc_cursor += RELOCALIZE_TRIES_PER_FRAME - half
+        for k in near + rest[:RELOCALIZE_TRIES_PER_FRAME - half]:
             kf = self.store.keyframe(k)
-            out, _ = self._track_on(kf, refs[k], pyramid, last_world)
-            share = out.good_count / max(out.good_count + out.bad_count, 1)
-            if (not out.diverged and out.good and share >= RELOCALIZE_GOOD_SHARE
-                    and out.usage * share > RELOCALIZATION_TH):
-                return kf, refs[k], out
+            # from the last pose, then (facts 12) from the keyframe's own pose
+            for guess in (last_world,) if kf is self._current else (last_world, kf.pose):
+                out, _ = self._track_on(kf, refs[k], pyramid, guess)
+                share = out.good_count / max(out.good_count + out.bad_count, 1)
+                if (not out.diverged and out.good and share >= RELOCALIZE_GOOD_SHARE
+                        and out.usage * share > RELOCALIZATION_TH):
+                    return kf, refs[k], out
         return None
 
     def _reposition_candidate(self, pyramid, frame_world: Sim3):

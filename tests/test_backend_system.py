@@ -36,6 +36,9 @@ BLACK_FROM = 85
 #: poses after the blackout (tracked again) against the ground truth, dataset depth, 
 #: (world = the first camera): measured max 4.8 mm on 2026-12-17 (AMD EPYC, PoCL 3.0); bound 1.4x
 AFTER_BLACKOUT_ERR_MAX_M = 0.0068
+#: re-activated keyframe 1, frames 12..21 shown again: their positions against the first pass's
+#: (map units, ~metres here): measured max 6.9 mm on 2026-12-17 (AMD EPYC, PoCL 3.0); bound 1.4x
+REACTIVATED_POSE_GAP_MAX = 0.0097
 
 
 @pytest.fixture(scope="module")
@@ -208,3 +211,39 @@ def test_alignment_information_is_of_a_left_step_of_T_so_a_right_one_of_the_meas
         right = 0.5 * (total(out.T @ Sim3.exp(d)) + total(out.T @ Sim3.exp(-d)) - 2.0 * e0)
         assert 0.55 < left / (d[6] ** 2 * h) < 1.5
         assert right / (d[6] ** 2 * h) > 3.0
+
+
+def test_reactivated_old_keyframe_is_tracked_and_mapped_again(runtime, loop_seq):
+    """Facts 8.6 setFromExistingKF through the system (monocular): after 50 frames keyframe 1 is
+    re-activated and the images of frames 12..21 are shown again (as new frames): they track on
+    keyframe 1 (not lost), their poses repeat the first pass's, the mapping core updates
+    keyframe 1 again, and a later keyframe is made with keyframe 1 as its parent."""
+    from lsdflow.lie import SE3
+
+    system = build_system(runtime, loop_seq.camera, "track", "mapping")
+    for i in range(50):
+        system.process(loop_seq[i])
+    kf1 = system.store.keyframe(1)
+    assert kf1.finished and kf1 is not system.keyframe
+    first = {j: system.store.world_pose(j) for j in range(12, 22)}
+    again = dataclasses.replace(loop_seq[kf1.frame_index], index=50,
+                                timestamp=loop_seq[50].timestamp)
+    system._reactivate(kf1, (kf1.pose.inverse() @ system.store.world_pose(kf1.frame_index)).to_se3())
+    assert system.keyframe is kf1 and not kf1.finished
+    n_kf = len(system.store)
+    recs = [system.process(again)]
+    for k, j in enumerate(range(12, 22)):
+        f = dataclasses.replace(loop_seq[j], index=51 + k, timestamp=loop_seq[51 + k].timestamp)
+        recs.append(system.process(f))
+    assert not any(r.lost for r in recs)
+    assert any(m.kind == "reactivate" and m.keyframe_id == 1 for m in system.map_records)
+    assert sum(m.kind == "update" and m.keyframe_id == 1 for m in system.map_records) > 5
+    for k, j in enumerate(range(12, 22)):
+        gap = np.linalg.norm(system.store.world_pose(51 + k).t - first[j].t)
+        assert gap < REACTIVATED_POSE_GAP_MAX, (j, gap)
+    for i in range(61, 80):
+        system.process(dataclasses.replace(loop_seq[i - 40], index=i,
+                                           timestamp=loop_seq[i].timestamp))
+    system.close()
+    later = [kf for kf in system.store if kf.id >= n_kf]
+    assert later and later[0].parent_id == 1
