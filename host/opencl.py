@@ -145,14 +145,14 @@ class Runtime:
         return describe(self.device)
 
     def program(self, source_file: str, defines: Mapping[str, object] | None = None,
-                kernel_dir: Path | None = None) -> cl.Program:
+                kernel_dir: Path | None = None, options: tuple[str, ...] = ()) -> cl.Program:
         """Build ``kernels/<source_file>`` with ``-D`` options from ``defines`` (cached).
 
         ``kernel_dir``: another kernel tree laid out as ``kernels/`` (an A/B comparison of kernel
         versions, ``lsdflow bench --compare``); its headers are found there too."""
         defines = dict(defines or {})
         root = Path(kernel_dir) if kernel_dir is not None else _kernel_dir()
-        key = (source_file, tuple(sorted(defines.items())), str(root))
+        key = (source_file, tuple(sorted(defines.items())), str(root), tuple(options))
         prg = self._programs.get(key)
         if prg is not None:
             return prg
@@ -160,7 +160,8 @@ class Runtime:
         if not path.is_file():
             raise FileNotFoundError(f"kernel source {path} is missing (is the installation complete?)")
         source = path.read_text()
-        options = [f"-I{root}", "-w"] + [_format_define(k, v) for k, v in sorted(defines.items())]
+        options = [f"-I{root}", "-w", *options] + [_format_define(k, v)
+                                                   for k, v in sorted(defines.items())]
         try:
             if kernel_dir is None:
                 prg = cl.Program(self.context, source).build(options=options)

@@ -53,42 +53,41 @@ def test_row_buffer_width_is_sized_from_the_camera():
     assert fit_to_camera({**base, "MAP_MAX_WIDTH": 320}, 640, ["MAP_MAX_WIDTH=320"])["MAP_MAX_WIDTH"] == 320
 
 
-def test_map_max_width_1088_runs_on_the_cpu_device_with_the_same_results(tmp_path):
-    """The old segfault (exit 139 on the pthread device): the fused kernel needs more __local
-    memory than the device has, so the stage kernels run instead (the same functions); the
-    run ends normally, with the keyframes of the default build byte for byte."""
+@pytest.mark.parametrize("variant", ["fused", "dataflow"])
+def test_map_max_width_2048_runs_with_the_same_results(tmp_path, variant):
+    """The old segfault (exit 139 of MAP_MAX_WIDTH 1088-2048 on the pthread device): the row
+    rings need more __local memory than the device has, so they move to __global memory
+    (kernels/mapping/common.h, MAP_ROWS_GLOBAL); the run ends normally, with the keyframes of
+    the default build byte for byte."""
+    import pyopencl as cl
+
+    from lsdflow.mapping.pipeline import local_memory_fits
+    from lsdflow.opencl import Runtime
+
     seq = render_sequence(tmp_path / "s", frames=2, width=160, height=128)
     out, ref = tmp_path / "out", tmp_path / "ref"
-    assert run(seq, out, "--pose-source", "groundtruth", "--map-param", "MAP_MAX_WIDTH=1088") == 0
-    assert run(seq, ref, "--pose-source", "groundtruth") == 0
+    v = ["--map-param", f"MAP_VARIANT={variant}"]
+    assert run(seq, out, "--pose-source", "groundtruth", "--map-param", "MAP_MAX_WIDTH=2048", *v) == 0
+    assert run(seq, ref, "--pose-source", "groundtruth", *v) == 0
     for name in ("0_idepth.npy", "0_var.npy"):
         assert (out / "keyframes" / name).read_bytes() == (ref / "keyframes" / name).read_bytes()
+    rt = Runtime()
+    if rt.device.type == cl.device_type.CPU and rt.device.local_mem_size <= 600_000:
+        # on this device the run above took the __global path
+        defines = MAPPING_PARAMS.defines(MAPPING_PARAMS.resolve({"MAP_MAX_WIDTH": 2048,
+                                                                 "MAP_VARIANT": variant}))
+        src = "mapping/fused.cl" if variant == "fused" else "mapping/pipeline.cl"
+        assert not local_memory_fits(rt, src, defines)
 
 
 def test_a_1088_pixel_wide_sequence_maps_without_a_flag(tmp_path):
-    """Row buffers sized from the camera (the build of the test above: one compile for both)."""
+    """Row buffers sized from the camera: no flag for a wide image."""
     seq = image_folder(tmp_path / "w1088", 1088, 48)
     out = tmp_path / "out"
     assert run(seq, out, "--fps", "30") == 0
     stats = json.loads((out / "stats.json").read_text())
     assert stats["run"]["mapping_params"]["MAP_MAX_WIDTH"] == 1088
     assert stats["summary"]["frames"] == 2
-
-
-def test_map_max_width_beyond_the_local_memory_is_one_line(tmp_path, capfd):
-    import pyopencl as cl
-
-    from lsdflow.opencl import Runtime
-
-    if Runtime().device.type != cl.device_type.CPU or Runtime().device.local_mem_size > 600_000:
-        pytest.skip("sized for PoCL's CPU device with 512 KiB of __local memory")
-    seq = render_sequence(tmp_path / "s", frames=2, width=160, height=128)
-    out = tmp_path / "out"
-    rc = run(seq, out, "--pose-source", "groundtruth", "--map-param", "MAP_MAX_WIDTH=2048")
-    assert rc == 2
-    line = one_error_line(capfd)
-    assert "MAP_MAX_WIDTH=2048" in line and "__local memory" in line and "KiB" in line
-    assert not out.exists()
 
 
 # --------------------------------------------------------------------- crop, scale, limits ----

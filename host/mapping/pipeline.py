@@ -116,22 +116,9 @@ def local_memory_fits(runtime: Runtime, source: str, defines, kernel_dir=None) -
     pixel of row for the regularise stage, 630 for the fused kernel). PoCL's CPU drivers do not
     refuse a kernel that needs more than CL_DEVICE_LOCAL_MEM_SIZE (their per-thread region, the
     size of the L2 cache: 512 KiB on the AMD EPYC of the CI machine) but overrun the heap and
-    crash (the old segfault of MAP_MAX_WIDTH 1088-2048), so the host checks first."""
+    crash (the old segfault of MAP_MAX_WIDTH 1088-2048), so the host checks first and, where
+    they do not fit, builds the kernels with their row rings in __global memory."""
     return _local_use(runtime, source, defines, kernel_dir)[0] <= int(runtime.device.local_mem_size)
-
-
-def check_local_memory(runtime: Runtime, source: str, defines, kernel_dir=None) -> None:
-    """ParamError naming MAP_MAX_WIDTH when ``source``'s kernels do not fit (local_memory_fits)."""
-    from ..errors import ParamError
-
-    use, kernel = _local_use(runtime, source, defines, kernel_dir)
-    have = int(runtime.device.local_mem_size)
-    if use > have:
-        width = int(defines["MAP_MAX_WIDTH"])
-        fit = max(64, (int(width * have / use) // 16) * 16)
-        raise ParamError(f"MAP_MAX_WIDTH={width}: the mapping kernel {kernel} needs "
-                         f"{use / 1024:.0f} KiB of __local memory, the device has {have / 1024:.0f} "
-                         f"KiB; images up to about {fit} pixels wide fit on it")
 
 
 class MappingPipeline:
@@ -171,15 +158,18 @@ class MappingPipeline:
         self.stats = cl.Buffer(ctx, MF.READ_WRITE, self._stats_host.nbytes)
         self.fstats = cl.Buffer(ctx, MF.READ_WRITE, self._fstats_host.nbytes)
         self._no_flags = cl.Buffer(ctx, MF.READ_ONLY, max(1, (self.width // 2) * (self.height // 2)))
-        if self.variant == "fused" and not local_memory_fits(runtime, "mapping/fused.cl", defines,
-                                                             kernel_dir):
-            # the fused kernel holds all three window stages' row rings at once; the stage
-            # kernels one each: the same stage functions, so the same results
-            self.variant = "dataflow"
-            self.params = p = {**p, "MAP_VARIANT": "dataflow"}
+        source = "mapping/pipeline.cl" if self.variant == "dataflow" else "mapping/fused.cl"
+        options: tuple[str, ...] = ()
+        #: where the window stages' row rings live (kernels/mapping/common.h): __local memory,
+        #: or __global when the device's __local memory cannot hold them (the same results)
+        self.rows_global = not local_memory_fits(runtime, source, defines, kernel_dir)
+        if self.rows_global:
+            defines = {**defines, "MAP_ROWS_GLOBAL": 1}
+            # program-scope __global state (OpenCL C 2.0) without common/vector.h's generic
+            # accessors, which PoCL 3.0 refuses in 2.0 mode
+            options = ("-cl-std=CL2.0", "-DLSD_NO_GENERIC_ACCESSORS=1")
         if self.variant == "dataflow":
-            check_local_memory(runtime, "mapping/pipeline.cl", defines, kernel_dir)
-            self.program = runtime.program("mapping/pipeline.cl", defines, kernel_dir)
+            self.program = runtime.program("mapping/pipeline.cl", defines, kernel_dir, options)
             self.graph = mapping_graph(self.compute_units, self.unroll, self.fast_unroll, self.fixed_point)
             slow = {}
             for ch, d in _SLOW_DEPTH.items():
@@ -198,7 +188,7 @@ class MappingPipeline:
         else:
             from .fused import MapFused
 
-            self.program = runtime.program("mapping/fused.cl", defines, kernel_dir)
+            self.program = runtime.program("mapping/fused.cl", defines, kernel_dir, options)
             self.graph = None
             self.fused = MapFused(self.program)
         self._bound: tuple | None = None

@@ -51,8 +51,11 @@
         LSD_CAT(lsd_vload, n)(as const t *ptr) { return ((as const LSD_PACKED(t, n) *)ptr)->lsd_lanes; } \
     static inline __attribute__((overloadable)) void                                           \
         LSD_CAT(lsd_vstore, n)(const LSD_CAT(t, n) val, as t *ptr) { ((as LSD_PACKED(t, n) *)ptr)->lsd_lanes = val; }
-#if defined(__opencl_c_generic_address_space) || \
-    (defined(__OPENCL_C_VERSION__) && __OPENCL_C_VERSION__ == 200)
+/* LSD_NO_GENERIC_ACCESSORS: a build in OpenCL C 2.0 mode only for its program-scope __global
+ * variables (mapping row rings, MAP_ROWS_GLOBAL) goes without them (PoCL 3.0 refuses __generic
+ * there, and the named address spaces cover every caller). */
+#if !defined(LSD_NO_GENERIC_ACCESSORS) && (defined(__opencl_c_generic_address_space) || \
+    (defined(__OPENCL_C_VERSION__) && __OPENCL_C_VERSION__ == 200))
 /* with generic address spaces, an unqualified pointer parameter is a generic pointer */
 #define LSD_ACCESSORS_GENERIC(t, n) LSD_ACCESSORS_AS(t, n, __generic)
 #else

@@ -59,8 +59,9 @@ typedef struct {
     float mag[MAP_CHECK_MROWS][MAP_CHECK_ROW];       /* 0 on the border columns and in the pads */
     int width, height;
 } map_check_state;
+MAP_ROWS_DECLARE(map_check_state)
 
-static inline void map_check_init(__local map_check_state *s, const map_update u)
+static inline void map_check_init(MAP_ROWS map_check_state *s, const map_update u)
 {
     s->width = u.width;
     s->height = u.height;
@@ -70,19 +71,19 @@ static inline void map_check_init(__local map_check_state *s, const map_update u
         for (int i = 0; i < MAP_CHECK_ROW; ++i) s->mag[r][i] = 0.0f;
 }
 
-static inline void map_check_push(__local map_check_state *s, const int row, const int bx,
+static inline void map_check_push(MAP_ROWS map_check_state *s, const int row, const int bx,
                                   const map_unpacked in)
 {
     const int w = s->width;
     const int h = s->height;
     const int x0 = bx * MAP_UNROLL;
     s->hyp[row % MAP_CHECK_HROWS][bx] = in.h;
-    __local float *cur = s->intensity[row % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
+    MAP_ROWS float *cur = s->intensity[row % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
     VSTORE(in.intensity, cur);
     /* mag of row - 1 under this block (rows row - 2 .. row; row + 2 mod 4 == row - 2) */
     const int my = row - 1;
-    __local const float *mid = s->intensity[(row + 3) % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
-    __local const float *up = s->intensity[(row + 2) % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
+    MAP_ROWS const float *mid = s->intensity[(row + 3) % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
+    MAP_ROWS const float *up = s->intensity[(row + 2) % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
     const vfloat gxh = 0.5f * (VLOAD(mid + 1) - VLOAD(mid - 1));
     const vfloat gyh = 0.5f * (in.intensity - VLOAD(up));
     const vfloat mag = sqrt(gxh * gxh + gyh * gyh);
@@ -92,7 +93,7 @@ static inline void map_check_push(__local map_check_state *s, const int row, con
            s->mag[(row + 2) % MAP_CHECK_MROWS] + MAP_CHECK_PAD + x0);
 }
 
-static inline void map_check_emit(__local map_check_state *s, const int row, const int bx,
+static inline void map_check_emit(MAP_ROWS map_check_state *s, const int row, const int bx,
                                   const map_update u,
                                   __global const uchar *restrict tracking_flags, map_checked *out)
 {
@@ -109,17 +110,17 @@ static inline void map_check_emit(__local map_check_state *s, const int row, con
     for (int dy = -1; dy <= 1; ++dy) {
         const int yy = row + dy;
         const vint row_out = ((vint)yy < 1) | ((vint)yy > (vint)(h - 2));
-        __local const float *mr =
+        MAP_ROWS const float *mr =
             s->mag[(yy + MAP_CHECK_MROWS) % MAP_CHECK_MROWS] + MAP_CHECK_PAD + x0;
         UNROLL_LOOP(3)
         for (int dx = -1; dx <= 1; ++dx)
             m = VMAXF(m, VSEL(VLOAD(mr + dx), (vfloat)0.0f, row_out)); /* m is never NaN */
     }
     /* raw central differences */
-    __local const float *mid = s->intensity[row % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
-    __local const float *up =
+    MAP_ROWS const float *mid = s->intensity[row % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
+    MAP_ROWS const float *up =
         s->intensity[(row + MAP_CHECK_IROWS - 1) % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
-    __local const float *down = s->intensity[(row + 1) % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
+    MAP_ROWS const float *down = s->intensity[(row + 1) % MAP_CHECK_IROWS] + MAP_CHECK_PAD + x0;
     const vfloat gx = VLOAD(mid + 1) - VLOAD(mid - 1);
     const vfloat gy = VLOAD(down) - VLOAD(up);
 
@@ -165,20 +166,20 @@ STAGE_KERNEL void map_check(const map_update u, __global const int *restrict ban
                             CH_IN(ch_unpack_to_check, map_unpacked)
                             CH_OUT(ch_check_to_epipolar, map_checked))
 {
-    __local map_check_state st;
+    MAP_ROWS_STATE(map_check_state, st);
     CH_OPEN(ch_unpack_to_check);
     CH_OPEN(ch_check_to_epipolar);
     int r0, r1, e0, e1;
     map_rows(bands, 0, u.height, &r0, &r1);
     map_rows(bands, 1, u.height, &e0, &e1);
     const int nbx = u.width / MAP_UNROLL;
-    map_check_init(&st, u);
+    map_check_init(MAP_ROWS_REF(st), u);
     for (int r = r0; r < r1; ++r) {
         PIPELINE_LOOP
         for (int bx = 0; bx < nbx; ++bx) {
             map_unpacked in;
             CH_READ(ch_unpack_to_check, in);
-            map_check_push(&st, r, bx, in);
+            map_check_push(MAP_ROWS_REF(st), r, bx, in);
         }
         int first, last;
         map_window_due(r, r1, u.height, e0, e1, &first, &last);
@@ -186,7 +187,7 @@ STAGE_KERNEL void map_check(const map_update u, __global const int *restrict ban
             PIPELINE_LOOP
             for (int bx = 0; bx < nbx; ++bx) {
                 map_checked out;
-                map_check_emit(&st, e, bx, u, tracking_flags, &out);
+                map_check_emit(MAP_ROWS_REF(st), e, bx, u, tracking_flags, &out);
                 CH_WRITE(ch_check_to_epipolar, out);
             }
         }

@@ -9,6 +9,32 @@
 #include "common/channels.h"
 #include "common/lsd_constants.h"
 
+/* Where the window stages keep their row rings (check, fill, regularise; fused.cl all three):
+ * in __local memory (MAP_ROWS_GLOBAL 0, the default), or, for row buffers longer than the
+ * device's __local memory holds (host/mapping/pipeline.py decides from the kernels' measured
+ * need), in a program-scope __global array with one state per compute unit (MAP_ROWS_GLOBAL 1;
+ * OpenCL C 2.0, built with -cl-std=CL2.0). The same code reads and writes either, so the results
+ * are the same (tests/test_sizes.py). MAP_ROWS_DECLARE(T) after a state type declares the array,
+ * MAP_ROWS_STATE(T, name) the state of one compute unit in a kernel, MAP_ROWS_REF(name) its
+ * pointer, and MAP_ROWS is the pointers' address space. */
+#ifndef MAP_ROWS_GLOBAL
+#define MAP_ROWS_GLOBAL 0
+#endif
+#if MAP_ROWS_GLOBAL != 0 && MAP_ROWS_GLOBAL != 1
+#error "MAP_ROWS_GLOBAL must be 0 (row rings in __local memory) or 1 (__global)"
+#endif
+#if MAP_ROWS_GLOBAL
+#define MAP_ROWS __global
+#define MAP_ROWS_DECLARE(T) __global T T##_per_cu[LSD_CU];
+#define MAP_ROWS_STATE(T, name) __global T *const name = &T##_per_cu[LSD_CU_ID]
+#define MAP_ROWS_REF(name) (name)
+#else
+#define MAP_ROWS __local
+#define MAP_ROWS_DECLARE(T)
+#define MAP_ROWS_STATE(T, name) __local T name
+#define MAP_ROWS_REF(name) (&name)
+#endif
+
 /* --- dispatch decision of the keypoint check (facts 7.2, 7.3) ---------------------------- */
 #define MAP_ACT_PASS 0            /* outside the observed area, or observation off */
 #define MAP_ACT_INVALIDATE 1      /* valid, but maxGrad < minUseGrad: drop the hypothesis */

@@ -45,10 +45,11 @@ typedef struct {
     float wi_[MAP_WINDOW_ROWS * MAP_WINDOW_STRIDE];
     map_window_pending pending; /* the other fields: [map_window_pending_at(row, x)] */
 } map_fill_state;
+MAP_ROWS_DECLARE(map_fill_state)
 
 /* Mark the padding cells of every window row invalid (only lanes whose result is discarded
  * read them, but their values are then defined). */
-static inline void map_fill_init(__local map_fill_state *st, const map_update u)
+static inline void map_fill_init(MAP_ROWS map_fill_state *st, const map_update u)
 {
     for (int k = 0; k < MAP_WINDOW_PAD_CELLS; ++k) {
         const int i = map_window_pad_cell(k, u.width);
@@ -60,7 +61,7 @@ static inline void map_fill_init(__local map_fill_state *st, const map_update u)
 }
 
 /* Store input block bx of row `row`. */
-static inline void map_fill_push(__local map_fill_state *st, const int row, const int bx,
+static inline void map_fill_push(MAP_ROWS map_fill_state *st, const int row, const int bx,
                                  const map_px p)
 {
     const int x0 = bx * MAP_UNROLL;
@@ -78,7 +79,7 @@ static inline void map_fill_push(__local map_fill_state *st, const int row, cons
 
 /* Output block bx of row `row` (its input rows row - 2 .. row + 2 must have been pushed when
  * the row is inside the filled range). */
-static inline void map_fill_emit(__local const map_fill_state *st, const int row, const int bx,
+static inline void map_fill_emit(MAP_ROWS const map_fill_state *st, const int row, const int bx,
                                  const map_update u, map_px *out)
 {
     const int x0 = bx * MAP_UNROLL;

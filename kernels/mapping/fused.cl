@@ -54,9 +54,9 @@ STAGE_KERNEL void map_fused(const map_update u, __global const int *restrict ban
                             __global float *restrict depth_var, __global int *restrict stats,
                             __global float *restrict fstats, __global int *restrict heat)
 {
-    __local map_check_state check_st;
-    __local map_fill_state fill_st;
-    __local map_reg_state reg_st;
+    MAP_ROWS_STATE(map_check_state, check_st);
+    MAP_ROWS_STATE(map_fill_state, fill_st);
+    MAP_ROWS_STATE(map_reg_state, reg_st);
     int r0, r1, c0, c1, f0, f1, g0, g1;
     map_rows(bands, 0, u.height, &r0, &r1);
     map_rows(bands, 1, u.height, &c0, &c1);
@@ -73,9 +73,9 @@ STAGE_KERNEL void map_fused(const map_update u, __global const int *restrict ban
     map_pack_acc acc;
     map_pack_clear(&acc);
     if (u.width > MAP_MAX_WIDTH) return;
-    map_check_init(&check_st, u);
-    map_fill_init(&fill_st, u);
-    map_reg_init(&reg_st, u);
+    map_check_init(MAP_ROWS_REF(check_st), u);
+    map_fill_init(MAP_ROWS_REF(fill_st), u);
+    map_reg_init(MAP_ROWS_REF(reg_st), u);
 
     for (int r = r0; r < r1; ++r) {
         PIPELINE_LOOP
@@ -83,7 +83,7 @@ STAGE_KERNEL void map_fused(const map_update u, __global const int *restrict ban
             const size_t i = (size_t)r * (size_t)u.width + (size_t)(bx * MAP_UNROLL);
             map_unpacked b;
             map_unpack_block(records + i, kf_image + i, &b);
-            map_check_push(&check_st, r, bx, b);
+            map_check_push(MAP_ROWS_REF(check_st), r, bx, b);
         }
         MAP_WINDOW_DUE_ROWS(e, r, r1, u.height, c0, c1) {
             PIPELINE_LOOP
@@ -94,7 +94,7 @@ STAGE_KERNEL void map_fused(const map_update u, __global const int *restrict ban
                 map_match m[LSD_VEC];
                 map_obs o;
                 map_px p;
-                map_check_emit(&check_st, e, bx, u, tracking_flags, &c);
+                map_check_emit(MAP_ROWS_REF(check_st), e, bx, u, tracking_flags, &c);
                 map_epipolar_block(c, e, bx, u, kf_cache, &ep, &jobs);
                 int codes[LSD_VEC];
                 VSTORE(ep.code, codes);
@@ -104,20 +104,20 @@ STAGE_KERNEL void map_fused(const map_update u, __global const int *restrict ban
                 }
                 map_depth_block(ep, m, bx * MAP_UNROLL, e, u, &o);
                 map_integrate_block(o, u, inc_base, &p);
-                map_fill_push(&fill_st, e, bx, p);
+                map_fill_push(MAP_ROWS_REF(fill_st), e, bx, p);
             }
             MAP_WINDOW_DUE_ROWS(f, e, c1, u.height, f0, f1) {
                 PIPELINE_LOOP
                 for (int bx = 0; bx < nbx; ++bx) {
                     map_px q;
-                    map_fill_emit(&fill_st, f, bx, u, &q);
-                    map_reg_push(&reg_st, f, bx, q);
+                    map_fill_emit(MAP_ROWS_REF(fill_st), f, bx, u, &q);
+                    map_reg_push(MAP_ROWS_REF(reg_st), f, bx, q);
                 }
                 MAP_WINDOW_DUE_ROWS(g, f, f1, u.height, g0, g1) {
                     PIPELINE_LOOP
                     for (int bx = 0; bx < nbx; ++bx) {
                         map_px z;
-                        map_reg_emit(&reg_st, g, bx, u, &z);
+                        map_reg_emit(MAP_ROWS_REF(reg_st), g, bx, u, &z);
                         map_pack_block(z, (size_t)g * u.width + (size_t)(bx * MAP_UNROLL),
                                        bx * MAP_UNROLL, records_out, depth_idepth, depth_var,
                                        heat, &acc);

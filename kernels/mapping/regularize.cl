@@ -61,10 +61,11 @@ typedef struct {
     int validity[MAP_WINDOW_PENDING_ROWS * MAP_MAX_WIDTH];
     map_window_pending pending;
 } map_reg_state;
+MAP_ROWS_DECLARE(map_reg_state)
 
 /* Mark the padding cells of every window row invalid (only lanes whose result is discarded
  * read them, but their values are then defined). */
-static inline void map_reg_init(__local map_reg_state *st, const map_update u)
+static inline void map_reg_init(MAP_ROWS map_reg_state *st, const map_update u)
 {
     for (int k = 0; k < MAP_WINDOW_PAD_CELLS; ++k) {
         const int i = map_window_pad_cell(k, u.width);
@@ -81,7 +82,7 @@ static inline void map_reg_init(__local map_reg_state *st, const map_update u)
 }
 
 /* Store input block bx of row `row`. */
-static inline void map_reg_push(__local map_reg_state *st, const int row, const int bx,
+static inline void map_reg_push(MAP_ROWS map_reg_state *st, const int row, const int bx,
                                 const map_px p)
 {
     const int x0 = bx * MAP_UNROLL;
@@ -105,7 +106,7 @@ static inline void map_reg_push(__local map_reg_state *st, const int row, const 
 
 /* Output block bx of row `row` (its input rows row - 2 .. row + 2 must have been pushed when
  * the row is inside the regularised range). */
-static inline void map_reg_emit(__local const map_reg_state *st, const int row, const int bx,
+static inline void map_reg_emit(MAP_ROWS const map_reg_state *st, const int row, const int bx,
                                 const map_update u, map_px *out)
 {
     const int x0 = bx * MAP_UNROLL;

@@ -63,7 +63,7 @@ typedef struct {
 } map_window_pending;
 
 /* Keep the pass-through fields of block p at pending index ci (map_window_pending_at). */
-static inline void map_window_keep(__local map_window_pending *pd, const int ci, const map_px p)
+static inline void map_window_keep(MAP_ROWS map_window_pending *pd, const int ci, const map_px p)
 {
     VSTORE(p.h.blacklisted, pd->blacklisted + ci);
     VSTORE(p.h.opcode, pd->opcode + ci);
@@ -75,7 +75,7 @@ static inline void map_window_keep(__local map_window_pending *pd, const int ci,
 }
 
 /* Put the pass-through fields kept at pending index ci into *out. */
-static inline void map_window_restore(__local const map_window_pending *pd, const int ci,
+static inline void map_window_restore(MAP_ROWS const map_window_pending *pd, const int ci,
                                       map_px *out)
 {
     out->h.blacklisted = VLOAD(pd->blacklisted + ci);
@@ -103,7 +103,7 @@ static inline void map_window_restore(__local const map_window_pending *pd, cons
  * writes the emitted block q of row e. A width above MAP_MAX_WIDTH reads and writes nothing
  * (the host's channel check reports it). */
 #define MAP_WINDOW_STAGE(NAME, DEPTH, IN, OUT, READ_P, WRITE_Q)                                \
-    __local NAME##_state st;                                                                   \
+    MAP_ROWS_STATE(NAME##_state, st);                                                          \
     CH_OPEN(IN);                                                                               \
     CH_OPEN(OUT);                                                                              \
     int r0, r1, e0, e1;                                                                        \
@@ -111,19 +111,19 @@ static inline void map_window_restore(__local const map_window_pending *pd, cons
     map_rows(bands, (DEPTH) + 1, u.height, &e0, &e1);                                          \
     const int nbx = u.width / MAP_UNROLL;                                                      \
     if (u.width <= MAP_MAX_WIDTH) {                                                            \
-        NAME##_init(&st, u);                                                                   \
+        NAME##_init(MAP_ROWS_REF(st), u);                                                      \
         for (int r = r0; r < r1; ++r) {                                                        \
             PIPELINE_LOOP                                                                      \
             for (int bx = 0; bx < nbx; ++bx) {                                                 \
                 map_px p;                                                                      \
                 READ_P;                                                                        \
-                NAME##_push(&st, r, bx, p);                                                    \
+                NAME##_push(MAP_ROWS_REF(st), r, bx, p);                                       \
             }                                                                                  \
             MAP_WINDOW_DUE_ROWS(e, r, r1, u.height, e0, e1) {                                  \
                 PIPELINE_LOOP                                                                  \
                 for (int bx = 0; bx < nbx; ++bx) {                                             \
                     map_px q;                                                                  \
-                    NAME##_emit(&st, e, bx, u, &q);                                            \
+                    NAME##_emit(MAP_ROWS_REF(st), e, bx, u, &q);                               \
                     WRITE_Q;                                                                   \
                 }                                                                              \
             }                                                                                  \
