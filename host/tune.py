@@ -892,6 +892,12 @@ class SweepWorker:
     def evaluate(self, params: dict) -> dict:
         out = self.tuner.evaluate(params)
         out["fingerprint_id"] = self.info["fingerprint_id"]
+        now = kernel_hash(self.info["pipeline"])
+        if now != self.info["kernels"] and out.get("status") == "ok":
+            # the point may have been built from other sources than the anchor: not comparable
+            out.update(status="error", error=f"the kernel sources changed during the sweep "
+                       f"({self.info['kernels']} -> {now})")
+        out["kernels"] = now
         return out
 
 
@@ -1172,7 +1178,8 @@ def plot_sweep(path: Path, out: dict) -> None:
     names = list(out["space"]) or list(out["fixed"])[:1]
     fpn = FIXED_POINT[out["pipeline"]]
     err_key = "sum_rel_err" if out["pipeline"] == "tracking" else "idepth_rel_err_median"
-    pareto = [p for p in pts if (p.get("accuracy") or {}).get(err_key) is not None]
+    pareto = [p for p in pts if (p.get("accuracy") or {}).get(err_key) is not None
+              and p.get("status") == "ok"]
     varies = len({p["params"].get(fpn) for p in pts}) > 1
     n = len(names) + (1 if varies and pareto else 0)
     cols = min(3, max(n, 1))

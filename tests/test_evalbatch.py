@@ -58,20 +58,21 @@ def test_every_sequence_gets_a_row_and_a_failure_is_reported(in_process, seqs, c
     assert not (out / "broken").exists()                    # nothing half-written
 
 
-def test_ray_mode_gives_the_same_rows(in_process, seqs, tmp_path):
+def test_ray_mode_gives_the_same_rows(seqs, tmp_path):
+    """Tracking on the sequences' depth (no mapping kernels to build in the Ray workers), once
+    in-process and once as Ray tasks: the same rows."""
     ray = pytest.importorskip("ray")
-    _, out = in_process
+    args = [str(seqs[0]), str(seqs[2]), "--depth-source", "dataset", "--quiet"]
+    assert main(["eval", *args, "--out", str(tmp_path / "here")]) == 1
     try:
-        rc = main(["eval", str(seqs[0]), str(seqs[2]), "--out", str(tmp_path / "ray"),
-                   "--ray", "local", "--quiet"])
+        assert main(["eval", *args, "--out", str(tmp_path / "ray"), "--ray", "local"]) == 1
     finally:
         ray.shutdown()
-    assert rc == 1
-    local = json.loads((out / "summary.json").read_text())["sequences"]
+    local = json.loads((tmp_path / "here" / "summary.json").read_text())["sequences"]
     remote = json.loads((tmp_path / "ray" / "summary.json").read_text())["sequences"]
     assert [r["name"] for r in remote] == ["xyz", "broken"]
-    for a, b in zip((local[0], local[2]), remote):
-        assert (a["name"], a["ok"]) == (b["name"], b["ok"])
+    for a, b in zip(local, remote):
+        assert (a["name"], a["ok"], a["error"]) == (b["name"], b["ok"], b["error"])
         assert {k: a[k] for k in NUMBERS} == {k: b[k] for k in NUMBERS}
-    assert remote[1]["error"] == local[2]["error"]
+    assert remote[0]["ate_rmse_m"] is not None and remote[0]["depth_rel_err_median"] is None
     assert (tmp_path / "ray" / "xyz" / "trajectory.txt").is_file()
