@@ -43,7 +43,8 @@ def rgb_stamps(tum_xyz: Path) -> list[str]:
 
 def test_run_writes_every_output_file(run_dir):
     names = sorted(p.name for p in run_dir.iterdir())
-    assert names == ["eval.json", "stats.json", "tracking_ms.png", "trajectory.png", "trajectory.txt"]
+    assert names == ["eval.json", "graph.txt", "map.ply", "stats.json", "tracking_ms.png",
+                     "trajectory.png", "trajectory.txt"]
 
 
 def test_trajectory_has_one_tum_line_per_frame_with_the_rgb_timestamps(run_dir, tum_xyz):
