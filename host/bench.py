@@ -61,6 +61,11 @@ def bench_tracking(args, rt, params: dict) -> dict:
         if rec.evaluations:
             pairs.append((kf, f, init, rec))
     tracked = [p[3] for p in pairs]
+    if not tracked:
+        from .errors import InputError
+
+        raise InputError(f"{path}: {len(frames)} frame(s) gave no tracked frame to time; "
+                         "bench --what tracking needs at least 2 frames")
     track = _percentiles([r.track_ms for r in tracked])
     pyr = _percentiles([r.pyramid_ms for r in system.records])
 

@@ -295,13 +295,15 @@ def test_bench_frames_0(small, capfd):
                        None, "--frames", "at least 1")
 
 
-def test_bench_mapping_on_a_one_frame_sequence(small, tmp_path, capfd):
+@pytest.mark.parametrize("what,needle", [("mapping", "no keyframe update"),
+                                         ("tracking", "no tracked frame")])
+def test_bench_on_a_one_frame_sequence(small, tmp_path, capfd, what, needle):
     seq = copy_seq(small, tmp_path / "s")
     lines = (seq / "rgb.txt").read_text().splitlines()
     data = [ln for ln in lines if ln.strip() and not ln.startswith("#")]
     (seq / "rgb.txt").write_text("\n".join(data[:1]) + "\n")
-    assert_clean_error(main(["bench", "--what", "mapping", str(seq), "--frames", "3",
-                             "--repeats", "1"]), capfd, None, str(seq), "no keyframe update")
+    assert_clean_error(main(["bench", "--what", what, str(seq), "--frames", "3",
+                             "--repeats", "1", "--json"]), capfd, None, str(seq), needle)
 
 
 def test_bench_compare_kernel_tree_that_does_not_build(small, tmp_path, capfd):
