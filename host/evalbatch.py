@@ -74,10 +74,10 @@ def run_one(cmd_run, options: dict, sequence: str, out_dir: str, name: str) -> d
 
 
 def run_options(args) -> dict:
-    """The attributes cmd_run reads, from the eval command's arguments."""
-    return {k: getattr(args, k) for k in ("pose_source", "depth_source", "seed", "calib", "camera",
-                                          "max_frames", "device", "tuning", "param", "map_tuning",
-                                          "map_param")} | {"quiet": True}
+    """The options of ``lsdflow run`` from the eval command's arguments: all of them but the
+    sequences, the output folder and --ray (the parsers share the sequence and device options)."""
+    skip = {"sequences", "out", "ray", "command", "quiet"}
+    return {k: v for k, v in vars(args).items() if k not in skip} | {"quiet": True}
 
 
 def evaluate(cmd_run, sequences: list[str], out: Path, options: dict,
