@@ -15,7 +15,7 @@ import pytest
 pytest.importorskip("optuna")
 
 from lsdflow import tune  # noqa: E402
-from lsdflow.errors import ParamError  # noqa: E402
+from lsdflow.errors import InputError, ParamError  # noqa: E402
 from lsdflow.fingerprint import FIELDS, cpu_info, fingerprint_id  # noqa: E402
 from lsdflow.mapping import layout  # noqa: E402
 from lsdflow.params import find_tuning, load_tuning, save_tuning  # noqa: E402
@@ -208,8 +208,16 @@ def test_ray_mode_and_in_process_mode_give_the_same_results(worker, tiny_seq):
     cfg = _config(tiny_seq)
     two = dict(THREE, TRACK_UNROLL=(4, 8))
     local = tune.run_sweep(cfg, [worker], budget=2, strategy="brute", restrict=two, quiet=True)
+    from lsdflow.fingerprint import ray_resource
+
+    # a "mixed cluster" of one node: it offers this device's resource and another kind's
+    mine = ray_resource(worker.info["fingerprint"])
+    ray.init(num_cpus=2, resources={mine: 1, "lsdflow-device-0000000000": 1},
+             include_dashboard=False, log_to_driver=False)
     try:
-        actors, ray = tune.ray_workers("local", cfg)
+        with pytest.raises(InputError, match="no node of the cluster offers"):
+            tune.ray_workers("local", dict(cfg, fingerprint_resource="lsdflow-device-ffffffffff"))
+        actors, ray = tune.ray_workers("local", cfg)        # pinned to `mine`
         remote = tune.run_sweep(cfg, [tune._RemoteWorker(a) for a in actors], budget=2,
                                 strategy="brute", restrict=two, quiet=True, get=ray.get)
     finally:
