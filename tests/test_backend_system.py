@@ -247,3 +247,20 @@ def test_reactivated_old_keyframe_is_tracked_and_mapped_again(runtime, loop_seq)
     system.close()
     later = [kf for kf in system.store if kf.id >= n_kf]
     assert later and later[0].parent_id == 1
+
+
+def test_realtime_bad_input_is_one_line_and_writes_nothing(loop_seq, tmp_path, capsys):
+    """A missing image mid-sequence in real-time mode (read in the reader thread, with the mapping
+    and back-end threads running): one line ``lsdflow: error: ...``, exit 2, no output folder."""
+    import shutil
+    from lsdflow.cli import main
+
+    seq_dir = tmp_path / "seq"
+    shutil.copytree(loop_seq.path, seq_dir)
+    missing = sorted((seq_dir / "rgb").glob("*.png"))[8]
+    missing.unlink()
+    out = tmp_path / "out"
+    rc = main(["run", str(seq_dir), "--out", str(out), "--realtime", "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and not out.exists()
+    assert len(err) == 1 and err[0].startswith("lsdflow: error: ") and missing.name in err[0]
