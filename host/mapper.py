@@ -4,8 +4,9 @@
 owns the keyframe's device map (:class:`lsdflow.depthmap.DepthMap`) and the queue of tracked
 frames a mapping thread would consume (facts 10); each mapping iteration either changes the
 keyframe (when the system asks for one) or updates the keyframe with ONE reference frame, the
-oldest queued one whose tracking parent is the current keyframe. It runs sequentially (LSD-SLAM's
-dataset mode with hz = 0: the tracker waits until the queue is empty), which is deterministic.
+oldest queued one whose tracking parent is the current keyframe. By default it runs sequentially
+(LSD-SLAM's dataset mode with hz = 0: the tracker waits until the queue is empty), which is
+deterministic.
 
 * The first keyframe: random inverse depth (facts 8.7) when the poses come from tracking (the
   random hypotheses bootstrap it); EMPTY when the poses are metric (ground truth), so every
@@ -16,8 +17,13 @@ dataset mode with hz = 0: the tracker waits until the queue is empty), which is 
   with metric poses there is no normalisation (inverse depth in 1/m).
 * A finished keyframe (changed away from, or the last one at :meth:`close`) is finalised
   (facts 8.5); its inverse depth and variance are read back into its
-  :class:`lsdflow.keyframes.Keyframe`; a keyframe changed away from releases its device pyramid
-  and tracking reference (the current one keeps them, also after :meth:`MappedDepth.close`).
+  :class:`lsdflow.keyframes.Keyframe` and it goes to ``finished_queue`` (for the back end); a
+  keyframe changed away from drops its tracking reference but keeps its device pyramid (the back
+  end, relocalisation and re-activation track against old keyframes).
+* Re-activation (:meth:`MappedDepth.reactivate`, facts 8.6) loads an old keyframe's final inverse
+  depth back into the device map.
+* ``threaded=True`` (real-time mode): a mapping thread with its own command queue
+  (:meth:`MappedDepth._worker`); see :mod:`lsdflow.threads`.
 
 Every mapping iteration is a :class:`MapRecord` in ``map_records`` (``stats.json``).
 """

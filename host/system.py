@@ -18,9 +18,19 @@ threshold (facts 9.1-9.2), asked only after more than MIN_NUM_MAPPED mapping upd
 keyframe (with dataset depth there is no mapping: the frames tracked on it stand in for them);
 tracking loss (facts 4.7): divergence always, a bad track only after the initialisation phase
 (5 keyframes). A keyframe change, once due, is made from the latest frame that can be one (with
-dataset depth: one with a depth image). LSD-SLAM would start its relocaliser on a lost frame;
-here the lost frame keeps the last pose, is not mapped, and with dataset depth a keyframe is
-re-initialised there from the frame's own depth when it has any.
+dataset depth: one with a depth image). A lost frame keeps the last pose (one pose line, flagged
+lost) and is not mapped; from the next frame on the system relocalises (facts 12): known
+keyframes are tried, the current one and its graph neighbours first, at most
+RELOCALIZE_TRIES_PER_FRAME per frame, until one tracks well, and tracking resumes on it (an old
+keyframe is re-activated, facts 8.6). With dataset depth, when none is found, a keyframe is
+re-initialised at the kept pose from the frame's own depth if it has texture. When a keyframe
+change is due, an old keyframe near the camera that tracks it well is re-activated instead of a
+new keyframe being made (facts 9.4 findRePositionCandidate; full SE(3) tracking in place of
+LSD-SLAM's level-4 permaref tracking).
+
+The back end (:mod:`lsdflow.backend`, ``system.backend``; with tracked poses): every finished
+keyframe is handed to it, and the optimised keyframe poses it returns are written into the store;
+a keyframe not yet in the graph (the current one) moves with its parent.
 
 Poses live in the keyframe store (:class:`lsdflow.keyframes.KeyframeStore`, ``system.store``):
 keyframes with Sim(3) poses, every frame relative to its parent keyframe; trajectories are derived
