@@ -168,7 +168,8 @@ class Backend:
         return out.T, bool(out.good and not out.diverged)
 
     def _reference(self, kf) -> TrackingReference:
-        if getattr(kf, "reference_is_final", False) and kf.reference is not None:
+        # threaded: always a reference of the back end's own runtime (queue)
+        if not self.threaded and getattr(kf, "reference_is_final", False) and kf.reference is not None:
             return kf.reference
         return final_reference(self.rt, kf, self.compute_units, self.unroll)
 

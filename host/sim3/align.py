@@ -50,7 +50,12 @@ def host_keypoints(reference, level: int) -> tuple[np.ndarray, np.ndarray, np.nd
     cl.enqueue_copy(q, b, kp.iv, is_blocking=True)
     xyzd = from_block_layout(a, 4, kp.unroll)[:kp.n]
     iv = from_block_layout(b, 2, kp.unroll)[:kp.n]
-    grad = half_gradient_at(reference.pyramid.host_image(level), kp.pixel)
+    # the image is read on the REFERENCE's queue (the thread that built it owns that queue; the
+    # pyramid's own queue may be another thread's, and two threads on one queue can deadlock)
+    c = reference.cameras[level]
+    img = np.empty((c.height, c.width), np.float32)
+    cl.enqueue_copy(q, img, reference.pyramid.image[level], is_blocking=True)
+    grad = half_gradient_at(img, kp.pixel)
     return xyzd, iv, grad
 
 
