@@ -14,13 +14,17 @@ listing what exists.
 
 Programs are real ``.cl`` files under ``kernels/``; tunable parameters reach them as ``-D``
 options only (a documented table in each pipeline's launcher -> the build options -> checked in
-the kernel with ``#error``). Headers are found through ``-I kernels``. PoCL caches compiled
-binaries in ``$POCL_CACHE_DIR`` keyed by source, options and included headers; this module adds an
+the kernel with ``#error``). Headers (``#include "tracking/types.h"``, relative to ``kernels/``) are
+inlined by :func:`flatten_source` before the build, with ``#line`` marks, so the program text and
+the options name no folder: PoCL caches compiled binaries in ``$POCL_CACHE_DIR`` keyed by source
+and options, and the same kernels then hit that cache from any checkout, an installed wheel or
+CI's clone (with ``-I <folder>`` every new folder rebuilt every program). This module adds an
 in-process cache so one program is built once per context and option set.
 """
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
@@ -159,9 +163,8 @@ class Runtime:
         path = root / source_file
         if not path.is_file():
             raise FileNotFoundError(f"kernel source {path} is missing (is the installation complete?)")
-        source = path.read_text()
-        options = [f"-I{root}", "-w", *options] + [_format_define(k, v)
-                                                   for k, v in sorted(defines.items())]
+        source = flatten_source(root, source_file)
+        options = ["-w", *options] + [_format_define(k, v) for k, v in sorted(defines.items())]
         try:
             if kernel_dir is None:
                 prg = cl.Program(self.context, source).build(options=options)
@@ -172,22 +175,80 @@ class Runtime:
                     prg = cl.Program(self.context, source).build(options=options)
         except cl.RuntimeError as exc:  # build failure: keep the compiler log, name the file
             if kernel_dir is not None:  # a user's kernel tree (bench --compare): their error
-                raise InputError(f"kernel tree {root}: {_first_build_error(str(exc), path)}") from None
+                raise InputError(f"kernel tree {root}: {_first_build_error(str(exc), path, root)}") from None
             raise RuntimeError(f"OpenCL build of {path} failed with {options}:\n{exc}") from exc
         self._programs[key] = prg
         return prg
 
 
-def _first_build_error(log: str, path: Path) -> str:
+def _first_build_error(log: str, path: Path, root: Path) -> str:
     """``FILE:LINE:COL: error: MESSAGE`` of the first compiler error in a build log (else the
-    build failure of ``path``), for a one-line message."""
-    import re
-
-    m = (re.search(r"^\s*(\S+?:\d+:\d+): (?:fatal )?error: (.*)$", log, re.M)
-         or re.search(r"^\s*error: (\S+?:\d+:\d+): (.*)$", log, re.M))  # PoCL's form
+    build failure of ``path``), for a one-line message; ``FILE`` as a path under ``root`` (the
+    flattened source names files relative to the kernel tree)."""
+    m = (re.search(r"^\s*(\S+?):(\d+:\d+): (?:fatal )?error: (.*)$", log, re.M)
+         or re.search(r"^\s*error: (\S+?):(\d+:\d+): (.*)$", log, re.M))  # PoCL's form
     if m is None:
         return f"the OpenCL build of {path} failed"
-    return f"{m.group(1)}: error: {m.group(2).strip()}"
+    name = m.group(1)
+    where = root / name if (root / name).is_file() else Path(name)
+    return f"{where}:{m.group(2)}: error: {m.group(3).strip()}"
+
+
+_INCLUDE = re.compile(r'^[ \t]*#[ \t]*include[ \t]*"([^"]+)"[ \t]*(?://.*|/\*.*\*/[ \t]*)?$')
+_COMMENT = re.compile(r"/\*.*?\*/|//[^\n]*", re.S)
+_DIRECTIVE = re.compile(r"^[ \t]*#[ \t]*(\w+)[ \t]*(\w*)")
+
+
+def _include_guard(text: str) -> str | None:
+    """The macro of an include guard around the whole of ``text`` (``#ifndef X`` / ``#define X``
+    first, the ``#endif`` that closes it last, comments aside), else None."""
+    lines = [ln for ln in _COMMENT.sub("", text).splitlines() if ln.strip()]
+    if len(lines) < 3:
+        return None
+    first, second = _DIRECTIVE.match(lines[0]), _DIRECTIVE.match(lines[1])
+    if not (first and second and first.group(1) == "ifndef" and second.group(1) == "define"
+            and first.group(2) and first.group(2) == second.group(2)):
+        return None
+    depth = 0
+    for k, line in enumerate(lines):
+        d = _DIRECTIVE.match(line)
+        if d and d.group(1) in ("if", "ifdef", "ifndef"):
+            depth += 1
+        elif d and d.group(1) == "endif":
+            depth -= 1
+            if depth == 0:
+                return first.group(2) if k == len(lines) - 1 else None
+    return None
+
+
+def flatten_source(root: Path, source_file: str) -> str:
+    """The text of ``root/source_file`` with every ``#include "NAME"`` of a file under ``root``
+    replaced by that file's (flattened) text, as the preprocessor would include it, each piece
+    marked with ``#line`` so compiler messages name the real file (relative to ``root``) and
+    line. A header whose whole text sits in an include guard (``#ifndef X / #define X ...
+    #endif``) is inlined once per program, as its guard would let it through once; ``#if``
+    around an include still decides at build time. An include of a file not under ``root`` is
+    left as it is. A cycle of includes raises."""
+    return _flatten(root, source_file, (), set())
+
+
+def _flatten(root: Path, source_file: str, stack: tuple[str, ...], guarded: set[str]) -> str:
+    if source_file in stack:
+        raise RuntimeError(f"kernel include cycle: {' -> '.join((*stack, source_file))}")
+    text = (root / source_file).read_text()
+    if _include_guard(text) is not None:
+        if source_file in guarded:
+            return f"/* {source_file}: already included */"
+        guarded.add(source_file)
+    out = [f'#line 1 "{source_file}"']
+    for number, line in enumerate(text.splitlines(), start=1):
+        m = _INCLUDE.match(line)
+        if m and (root / m.group(1)).is_file():
+            out.append(_flatten(root, m.group(1), (*stack, source_file), guarded))
+            out.append(f'#line {number + 1} "{source_file}"')
+        else:
+            out.append(line)
+    return "\n".join(out)
 
 
 def kernel_path(source_file: str) -> Path:
