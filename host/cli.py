@@ -95,6 +95,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="pixel noise (grey levels)")
     p.add_argument("--size", default="640x480", metavar="WxH")
+    p.add_argument("--exposure-jitter", type=float, default=0.0, metavar="G",
+                   help="per-frame gain exp(N(0, G)) and offset N(0, 4G) grey levels, written to "
+                        "exposure.txt (default 0: off)")
+    p.add_argument("--blur", type=int, default=1, metavar="N",
+                   help="motion blur: mean of N renders over each frame interval (default 1: off)")
     p.add_argument("--overwrite", action="store_true")
 
     p = sub.add_parser("bench", help="benchmark a core and print numbers")
@@ -319,7 +324,8 @@ def cmd_synth(args) -> int:
     bar = Progress(args.frames, "rendering")
     path = render_sequence(args.outdir, frames=args.frames, motion=args.motion, seed=args.seed,
                            width=w, height=h, noise_sigma=args.noise,
-                           progress=lambda i, n: bar.update(i), overwrite=args.overwrite)
+                           progress=lambda i, n: bar.update(i), overwrite=args.overwrite,
+                           exposure_jitter=args.exposure_jitter, blur=args.blur)
     print(path)
     return 0
 

@@ -37,6 +37,20 @@ On-disk layout written by :func:`render_sequence` (TUM RGB-D style)::
     groundtruth.txt      "timestamp tx ty tz qx qy qz qw", camera-to-world, exact
     camera.txt           LSD-SLAM pre-rectified pinhole calibration (4 lines)
     README.md            what the folder is, seed, motion
+    exposure.txt         only with ``exposure_jitter > 0``: "timestamp gain offset" per frame
+
+Camera effects of :func:`render_sequence` (all off by default, and then the output is exactly
+what it was before they existed), applied in this order to the unquantised render:
+
+    * motion blur (``blur = N > 1``): the image is the mean of N renders at the times
+      ``(i - 1 + k / N) / fps``, k = 1..N, i.e. spread over the whole frame interval ending at
+      this frame's pose (the shutter is open from the previous frame to this one; frame 0 uses
+      the motion before t = 0). Depth and ground truth stay those of the frame's own pose.
+    * exposure (``exposure_jitter = G > 0``): ``gain * image + offset`` with per-frame
+      ``gain = exp(N(0, G))`` and ``offset = N(0, 4 G)`` grey levels, from a generator seeded by
+      (seed, frame index); written to ``exposure.txt``.
+    * sensor noise (``noise_sigma``): Gaussian, from a generator seeded by (seed, frame index).
+    * 8-bit quantisation: rounded and clipped to 0..255.
 
 Timestamps are ``1000000000.0 + i / fps`` printed with 6 decimals.
 """
@@ -60,7 +74,10 @@ from lsdflow.lie import rot_to_quat
 #: Valid ``motion`` names for :func:`trajectory` and :func:`render_sequence`.
 #: duration of one lap of the ``loop`` motion (s)
 LOOP_PERIOD_S = 8.0
-MOTIONS: tuple[str, ...] = ("xyz", "circle", "forward", "rotate", "static", "loop")
+MOTIONS: tuple[str, ...] = ("xyz", "circle", "forward", "rotate", "static", "loop", "fast-rotate")
+
+#: Peak yaw rate of the ``fast-rotate`` motion (degrees per second, at any frame rate).
+FAST_ROTATE_RATE_DEG_S = 90.0
 
 #: First timestamp of a rendered sequence (seconds); frame i is at ``TIME_ORIGIN + i / fps``.
 TIME_ORIGIN = 1_000_000_000.0
@@ -80,6 +97,7 @@ _SEED_KEY_FACE = 1  # rng keys, so that each use of the seed draws from its own 
 _SEED_KEY_LAYOUT = 2
 _SEED_KEY_TRAJECTORY = 3
 _SEED_KEY_NOISE = 4
+_SEED_KEY_EXPOSURE = 5
 
 _CHUNK_SAMPLES = 1 << 16  # rays cast per vectorised block (keeps the working set in cache)
 
@@ -639,6 +657,19 @@ def _motion_function(motion: str, seed: int) -> Callable[[float], np.ndarray]:
             return _se3(_look_at(position, target), position)
 
         return loop
+    if motion == "fast-rotate":
+        # A fast yaw sweep back and forth, yaw(t) = A sin(w t) with A = 40-50 degrees and
+        # A w = FAST_ROTATE_RATE_DEG_S (so the rate peaks at 90 deg/s when crossing the start
+        # heading, ~3 degrees per frame at 30 fps), about a pivot 5 cm behind the camera.
+        amp = math.radians(rng.uniform(40.0, 50.0)) * rng.choice([-1.0, 1.0])
+        om = math.radians(FAST_ROTATE_RATE_DEG_S) / abs(amp)
+        pivot = np.array([0.0, 0.0, -0.05])
+
+        def fast_rotate(t: float) -> np.ndarray:
+            r = rotation_from_vector([0.0, amp * math.sin(om * t), 0.0])
+            return _se3(r, pivot - r @ pivot)
+
+        return fast_rotate
     raise AssertionError(f"motion {motion!r} is listed in MOTIONS but has no definition")
 
 
@@ -649,7 +680,8 @@ def _check_motion(motion: str) -> None:
 
 def trajectory(motion: str, frames: int, fps: float = 30.0, seed: int = 0) -> list[np.ndarray]:
     """Camera-to-world poses (4x4 float64) of ``frames`` frames at ``fps``; the first is the
-    identity. Motions (all smooth in time, < ~1.5 cm and < ~1 degree per frame at 30 fps):
+    identity. Motions (all smooth in time, < ~1.5 cm and < ~1 degree per frame at 30 fps, except
+    ``fast-rotate``):
 
     * ``xyz``: handheld-like translations of a few cm along x, y and z with a little rotation
       (like TUM fr1/xyz, ~0.2-0.3 m/s).
@@ -660,6 +692,8 @@ def trajectory(motion: str, frames: int, fps: float = 30.0, seed: int = 0) -> li
     * ``loop``: one lap of a horizontal circle of radius 0.4 m (with a 5 cm vertical bob) in
       ``LOOP_PERIOD_S`` seconds, looking at a point 2.8 m ahead, back at the start at the end
       (``frames = LOOP_PERIOD_S * fps + 1`` closes the loop exactly).
+    * ``fast-rotate``: a yaw sweep of +-40-50 degrees back and forth whose rate peaks at
+      ``FAST_ROTATE_RATE_DEG_S`` (90 deg/s, ~3 degrees per frame at 30 fps).
     """
     _check_motion(motion)
     if int(frames) != frames or frames < 1:
@@ -698,7 +732,14 @@ def _list_txt(title: str, folder: str, stamps: list[str], source: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _readme(seed: int, motion: str, frames: int, fps: float, camera: Any, noise_sigma: float) -> str:
+def _readme(seed: int, motion: str, frames: int, fps: float, camera: Any, noise_sigma: float,
+            exposure_jitter: float = 0.0, blur: int = 1) -> str:
+    effects = ""  # only when on, so that default sequences keep their README byte for byte
+    if exposure_jitter > 0:
+        effects += (f"- exposure jitter: {exposure_jitter:g} (gain exp(N(0, {exposure_jitter:g})), "
+                    f"offset N(0, {4 * exposure_jitter:g}) grey levels; per frame in `exposure.txt`)\n")
+    if blur > 1:
+        effects += f"- motion blur: mean of {blur} renders over each frame interval\n"
     return (
         "# Synthetic sequence\n\n"
         "Generated by lsdflow (`host/synth.py`): a procedurally textured room with boxes, rendered\n"
@@ -706,7 +747,7 @@ def _readme(seed: int, motion: str, frames: int, fps: float, camera: Any, noise_
         f"- seed: {seed}\n- motion: {motion}\n- frames: {frames} at {fps:g} fps\n"
         f"- image: {camera.width}x{camera.height}, fx={camera.fx:g} fy={camera.fy:g} "
         f"cx={camera.cx:g} cy={camera.cy:g} (pixel centres at integer coordinates)\n"
-        f"- pixel noise sigma: {noise_sigma:g} grey levels\n\n"
+        f"- pixel noise sigma: {noise_sigma:g} grey levels\n{effects}\n"
         "Files: `rgb/` 8-bit grey images (R = G = B), `depth/` 16-bit z-depth (5000 per metre,\n"
         "0 = invalid), `rgb.txt`, `depth.txt`, `groundtruth.txt` (timestamp tx ty tz qx qy qz qw,\n"
         "camera-to-world, world frame = first camera), `camera.txt` (LSD-SLAM pinhole format).\n"
@@ -721,14 +762,16 @@ def _check_size(width: int, height: int) -> None:
 
 def render_sequence(outdir: str | os.PathLike, frames: int = 30, motion: str = "xyz", seed: int = 0,
                     width: int = 640, height: int = 480, noise_sigma: float = 0.0, fps: float = 30.0,
-                    progress: Callable[[int, int], None] | None = None, overwrite: bool = False) -> Path:
+                    progress: Callable[[int, int], None] | None = None, overwrite: bool = False,
+                    exposure_jitter: float = 0.0, blur: int = 1) -> Path:
     """Render a synthetic sequence into the TUM RGB-D style folder ``outdir`` and return its path.
 
     The folder is built under a temporary name next to ``outdir`` and renamed into place at the
     end, so an interrupted render leaves nothing half-written. An existing non-empty ``outdir``
     is an InputError unless ``overwrite`` is true. ``progress(done, total)`` is called after each
     frame is written. Pixel noise (Gaussian, ``noise_sigma`` grey levels) comes from a generator
-    seeded by (seed, frame index).
+    seeded by (seed, frame index). ``exposure_jitter`` (per-frame affine brightness) and ``blur``
+    (motion blur over N sub-frame renders) are described in the module docstring; 0 and 1 are off.
     """
     _check_motion(motion)
     if int(frames) != frames or frames < 1:
@@ -738,7 +781,11 @@ def render_sequence(outdir: str | os.PathLike, frames: int = 30, motion: str = "
         raise InputError(f"noise_sigma must be >= 0, got {noise_sigma!r}")
     if not fps > 0:
         raise InputError(f"fps must be positive, got {fps!r}")
-    frames, seed = int(frames), int(seed)
+    if not (exposure_jitter >= 0 and math.isfinite(exposure_jitter)):
+        raise InputError(f"exposure_jitter must be a finite number >= 0, got {exposure_jitter!r}")
+    if isinstance(blur, bool) or int(blur) != blur or blur < 1:
+        raise InputError(f"blur must be an integer >= 1 (1 = no motion blur), got {blur!r}")
+    frames, seed, blur = int(frames), int(seed), int(blur)
     outdir = Path(outdir)
     if outdir.exists():
         if not outdir.is_dir():
@@ -753,8 +800,19 @@ def render_sequence(outdir: str | os.PathLike, frames: int = 30, motion: str = "
         camera = default_camera(width, height)
         poses = trajectory(motion, frames, fps, seed)
         stamps = [_stamp(i, fps) for i in range(frames)]
+        pose_at = _motion_function(motion, seed)
+        exposure_lines = ["# exposure per frame: grey = gain * image + offset (before noise and rounding)",
+                          "# timestamp gain offset"]
         for i, (stamp, pose) in enumerate(zip(stamps, poses)):
             image, depth = render(scene, pose, camera)
+            if blur > 1:
+                subs = [render_image(scene, pose_at((i - 1 + k / blur) / fps), camera) for k in range(1, blur)]
+                image = (sum(subs, np.zeros_like(image, dtype=np.float64)) + image) / blur
+            if exposure_jitter > 0:
+                z = np.random.default_rng([seed, _SEED_KEY_EXPOSURE, i]).standard_normal(2)
+                gain, offset = math.exp(exposure_jitter * z[0]), 4.0 * exposure_jitter * z[1]
+                image = gain * image + offset
+                exposure_lines.append(f"{stamp} {gain:.9f} {offset:.9f}")
             if noise_sigma > 0:
                 rng = np.random.default_rng([seed, _SEED_KEY_NOISE, i])
                 image = image + rng.normal(0.0, noise_sigma, image.shape)
@@ -770,7 +828,9 @@ def render_sequence(outdir: str | os.PathLike, frames: int = 30, motion: str = "
         write_text(tmp / "depth.txt", _list_txt("depth maps", "depth", stamps, source))
         write_text(tmp / "groundtruth.txt", _groundtruth_txt(stamps, poses, source))
         write_text(tmp / "camera.txt", _camera_txt(camera))
-        write_text(tmp / "README.md", _readme(seed, motion, frames, fps, camera, noise_sigma))
+        write_text(tmp / "README.md", _readme(seed, motion, frames, fps, camera, noise_sigma, exposure_jitter, blur))
+        if exposure_jitter > 0:
+            write_text(tmp / "exposure.txt", "\n".join(exposure_lines) + "\n")
         _move_into_place(tmp, outdir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -226,7 +226,11 @@ def test_trajectory_starts_at_identity(motion: str) -> None:
     assert np.array_equal(synth.trajectory(motion, 3, seed=5)[0], np.eye(4))
 
 
-@pytest.mark.parametrize("motion", synth.MOTIONS)
+#: the motions promised to move < 1.5 cm and < 1 degree per frame at 30 fps (all but fast-rotate)
+GENTLE_MOTIONS = tuple(m for m in synth.MOTIONS if m != "fast-rotate")
+
+
+@pytest.mark.parametrize("motion", GENTLE_MOTIONS)
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_trajectory_moves_less_than_15mm_and_1deg_per_frame(motion: str, seed: int) -> None:
     poses = synth.trajectory(motion, 150, fps=30.0, seed=seed)
@@ -235,7 +239,7 @@ def test_trajectory_moves_less_than_15mm_and_1deg_per_frame(motion: str, seed: i
         assert _rotation_angle_deg(a[:3, :3].T @ b[:3, :3]) < 1.0
 
 
-@pytest.mark.parametrize("motion", synth.MOTIONS)
+@pytest.mark.parametrize("motion", GENTLE_MOTIONS)
 def test_trajectory_is_smooth(motion: str) -> None:
     poses = np.array(synth.trajectory(motion, 150, seed=3))
     accel = poses[2:, :3, :] - 2.0 * poses[1:-1, :3, :] + poses[:-2, :3, :]
@@ -453,3 +457,116 @@ def test_render_sequence_rejects_bad_arguments(tmp_path: Path, kwargs: dict, mes
 def test_trajectory_rejects_bad_arguments(motion: str, frames: int) -> None:
     with pytest.raises(InputError):
         synth.trajectory(motion, frames)
+
+
+# ------------------------------------------------------------------------------------------
+# Camera effects: exposure jitter, motion blur, fast rotation (issue 10, photometric robustness)
+# ------------------------------------------------------------------------------------------
+SMALL = {"width": 160, "height": 128}
+
+
+def _grey_frames(seq: Path) -> list[np.ndarray]:
+    return [cv2.imread(str(seq / r[1]), cv2.IMREAD_GRAYSCALE).astype(np.float64) for r in _entries(seq / "rgb.txt")]
+
+
+def _exposure(seq: Path) -> list[tuple[str, float, float]]:
+    return [(r[0], float(r[1]), float(r[2])) for r in _entries(seq / "exposure.txt")]
+
+
+def _files(seq: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(seq)): p.read_bytes() for p in sorted(seq.rglob("*")) if p.is_file()}
+
+
+def _peak_rate_deg_s(poses: list[np.ndarray], fps: float) -> float:
+    return max(_rotation_angle_deg(a[:3, :3].T @ b[:3, :3]) for a, b in zip(poses, poses[1:])) * fps
+
+
+def test_effects_off_are_byte_identical_to_the_defaults(tmp_path: Path) -> None:
+    a = synth.render_sequence(tmp_path / "a", frames=2, motion="xyz", noise_sigma=1.0, **SMALL)
+    b = synth.render_sequence(tmp_path / "b", frames=2, motion="xyz", noise_sigma=1.0, exposure_jitter=0.0,
+                              blur=1, **SMALL)
+    fa, fb = _files(a), _files(b)
+    assert "exposure.txt" not in fa and fa.keys() == fb.keys() and all(fa[k] == fb[k] for k in fa)
+    assert "exposure" not in fa["README.md"].decode() and "blur" not in fa["README.md"].decode()
+
+
+def test_exposure_jitter_applies_the_recorded_gain_and_offset(tmp_path: Path) -> None:
+    plain = synth.render_sequence(tmp_path / "plain", frames=3, motion="circle", **SMALL)
+    lit = synth.render_sequence(tmp_path / "lit", frames=3, motion="circle", exposure_jitter=0.15, **SMALL)
+    exposure = _exposure(lit)
+    assert [e[0] for e in exposure] == [r[0] for r in _entries(lit / "rgb.txt")]
+    gains = np.array([e[1] for e in exposure])
+    assert np.ptp(gains) > 0.05 and np.all(np.abs(np.log(gains)) < 5 * 0.15)
+    for a, b, (_, gain, offset) in zip(_grey_frames(plain), _grey_frames(lit), exposure):
+        expected = gain * a + offset  # a is the rounded render, so allow half a level times the gain
+        inside = (expected > 1.0) & (expected < 254.0)
+        assert inside.mean() > 0.9
+        assert np.abs(b - expected)[inside].max() <= 0.5 * gain + 0.5 + 1e-6
+        assert abs(b[inside].mean() - expected[inside].mean()) < 0.1
+        assert np.all(b[expected >= 255.5] == 255) and np.all(b[expected <= -0.5] == 0)
+    again = synth.render_sequence(tmp_path / "again", frames=1, motion="circle", exposure_jitter=0.15, **SMALL)
+    assert _exposure(again)[0] == exposure[0] and "exposure jitter: 0.15" in (lit / "README.md").read_text()
+
+
+def test_blur_is_the_mean_of_sub_frame_renders_and_smears_along_the_motion(tmp_path: Path,
+                                                                           scene: synth.Scene) -> None:
+    sharp = synth.render_sequence(tmp_path / "sharp", frames=2, motion="fast-rotate", **SMALL)
+    blurred = synth.render_sequence(tmp_path / "blurred", frames=2, motion="fast-rotate", blur=3, **SMALL)
+    # frame 1 spans t = 1/90, 2/90, 3/90 s: the poses of the same motion sampled at 90 fps
+    camera = synth.default_camera(**SMALL)
+    subs = [synth.render_image(scene, pose, camera) for pose in synth.trajectory("fast-rotate", 4, fps=90.0)[1:]]
+    reference = np.clip(np.rint(np.mean(subs, axis=0)), 0, 255)
+    b1, s1 = _grey_frames(blurred)[1], _grey_frames(sharp)[1]
+    assert np.abs(b1 - reference).max() <= 1 and np.mean(b1 != reference) < 0.01
+    # yaw moves the image horizontally (~11 px over the frame interval at 160x128): the blur
+    # removes horizontal gradient energy much more than vertical
+    energy = lambda img, axis: float(np.sum(np.diff(img, axis=axis) ** 2))  # noqa: E731
+    ratio_x, ratio_y = energy(b1, 1) / energy(s1, 1), energy(b1, 0) / energy(s1, 0)
+    assert ratio_x < 0.6 and ratio_x < 0.75 * ratio_y
+    assert [r[1] for r in _entries(blurred / "depth.txt")] == [r[1] for r in _entries(sharp / "depth.txt")]
+    assert _files(blurred)["groundtruth.txt"] == _files(sharp)["groundtruth.txt"]
+    assert all(_files(blurred)[k] == _files(sharp)[k] for k in _files(sharp) if k.startswith("depth/"))
+
+
+@pytest.mark.parametrize("fps", [15.0, 30.0])
+def test_fast_rotate_sweeps_back_and_forth_at_the_stated_rate(fps: float) -> None:
+    for seed in (0, 1):
+        poses = synth.trajectory("fast-rotate", int(4 * fps), fps=fps, seed=seed)
+        rate = _peak_rate_deg_s(poses, fps)
+        assert 0.97 * synth.FAST_ROTATE_RATE_DEG_S < rate <= synth.FAST_ROTATE_RATE_DEG_S + 1e-9
+        yaw = np.degrees([math.atan2(p[0, 2], p[2, 2]) for p in poses])
+        assert yaw.max() > 35.0 and yaw.min() < -35.0  # back and forth through the start heading
+        assert np.abs(np.array(poses)[:, :3, 3]).max() < 0.05  # about a pivot just behind the camera
+        m = np.array(poses)[:, :3, :]
+        # smooth (no jumps), within what a 90 deg/s sinusoidal sweep needs: measured 3.0e-3 at 30 fps
+        assert np.abs(m[2:] - 2.0 * m[1:-1] + m[:-2]).max() < 4e-3 * (30.0 / fps) ** 2
+
+
+def test_cli_synth_passes_the_effects_to_the_renderer(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from lsdflow import cli
+
+    out = tmp_path / "seq"
+    assert cli.main(["synth", str(out), "--frames", "4", "--size", "160x128", "--motion", "fast-rotate",
+                     "--exposure-jitter", "0.1", "--blur", "2", "--noise", "1"]) == 0
+    direct = synth.render_sequence(tmp_path / "direct", frames=4, motion="fast-rotate", noise_sigma=1.0,
+                                   exposure_jitter=0.1, blur=2, **SMALL)
+    fo, fd = _files(out), _files(direct)
+    assert "exposure.txt" in fo and fo.keys() == fd.keys() and all(fo[k] == fd[k] for k in fo)
+    # the ground truth written by the CLI reaches the stated angular rate
+    rows = np.array([[float(v) for v in r] for r in _entries(out / "groundtruth.txt")])
+    poses = [synth._se3(_quaternion_to_matrix(r[4:8]), r[1:4]) for r in rows]
+    rate = _peak_rate_deg_s(poses, 1.0 / np.median(np.diff(rows[:, 0])))
+    assert 0.97 * synth.FAST_ROTATE_RATE_DEG_S < rate < synth.FAST_ROTATE_RATE_DEG_S + 0.01
+
+
+@pytest.mark.parametrize("flag,value,field", [("--exposure-jitter", "-0.1", "exposure_jitter"),
+                                              ("--exposure-jitter", "nan", "exposure_jitter"),
+                                              ("--blur", "0", "blur"), ("--blur", "-3", "blur")])
+def test_cli_synth_rejects_bad_effect_values(tmp_path: Path, capsys: pytest.CaptureFixture, flag: str,
+                                             value: str, field: str) -> None:
+    from lsdflow import cli
+
+    assert cli.main(["synth", str(tmp_path / "seq"), "--frames", "2", "--size", "160x128", flag, value]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("lsdflow: error:") and field in err[0]
+    assert list(tmp_path.iterdir()) == []
