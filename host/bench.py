@@ -39,13 +39,13 @@ def _percentiles(ms: list[float]) -> dict:
 
 
 def bench_tracking(args, rt, params: dict) -> dict:
-    from .datasets import open_sequence
+    from .datasets import open_sequence, reader_options
     from .system import build_system
     from .tracker import ReferenceEvaluator, SE3Tracker
 
     n = args.frames + 1
     path = args.sequence if args.sequence is not None else default_bench_sequence(n)
-    seq = open_sequence(path, calib=args.calib, camera=args.camera, max_frames=args.max_frames or n)
+    seq = open_sequence(path, max_frames=args.max_frames or n, **reader_options(args))
     frames = [seq[i] for i in range(min(n, len(seq)))]
 
     warm = build_system(rt, seq.camera, depth_source="dataset", tracking_params=params)
@@ -117,7 +117,7 @@ def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict
     With ``--compare`` the captured updates are also run on each variant
     (:func:`lsdflow.replay.compare_mapping`).
     """
-    from .datasets import open_sequence
+    from .datasets import open_sequence, reader_options
     from .datasets.groundtruth import groundtruth_matrices
     from .mapping import codes
     from .reference.mapping import update as reference_update
@@ -128,10 +128,10 @@ def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict
 
     n = args.frames + 1
     path = args.sequence if args.sequence is not None else default_bench_sequence(n)
-    seq = open_sequence(path, calib=args.calib, camera=args.camera, max_frames=args.max_frames or n)
+    seq = open_sequence(path, max_frames=args.max_frames or n, **reader_options(args))
     mapping_params = fit_to_camera(mapping_params, seq.camera.width, getattr(args, "map_param", []))
     variants = parse_compare(list(getattr(args, "compare", None) or []), mapping_params)
-    gt = groundtruth_matrices(seq, str(path))
+    gt = groundtruth_matrices(seq, seq.groundtruth_source or str(path))
     frames = [seq[i] for i in range(min(n, len(seq)))]
 
     def mapping_run(observer=None):

@@ -37,12 +37,12 @@ def _median(values) -> float | None:
 
 
 def bench_system(args, rt, tracking_params: dict, mapping_params: dict) -> dict:
-    from .datasets import open_sequence
+    from .datasets import open_sequence, reader_options
     from .system import build_system
     from .threads import run_lockstep, run_realtime
 
     path = args.sequence if args.sequence is not None else default_loop_sequence()
-    seq = open_sequence(path, calib=args.calib, camera=args.camera, max_frames=args.max_frames)
+    seq = open_sequence(path, max_frames=args.max_frames, **reader_options(args))
     depth_source = getattr(args, "depth_source", None) or "mapping"
 
     def system(threaded: bool):

@@ -187,12 +187,9 @@ def mapping_params(args, device_name: str, **where) -> dict:
 
 
 def _open(args):
-    from .datasets import open_sequence
+    from .datasets import open_sequence, reader_options
 
-    return open_sequence(args.sequence, calib=args.calib, camera=args.camera,
-                         max_frames=args.max_frames, groundtruth=getattr(args, "groundtruth", None),
-                         fps=getattr(args, "fps", None), photometric=getattr(args, "photometric", True),
-                         resize=getattr(args, "resize", "crop"))
+    return open_sequence(args.sequence, max_frames=args.max_frames, **reader_options(args))
 
 
 def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:

@@ -353,3 +353,13 @@ def test_groundtruth_flag_replaces_the_sequences_own(small_seq, tmp_path, capfd)
     out = tmp_path / "out"
     rc = run(seq, out, "--pose-source", "groundtruth", "--groundtruth", str(gt))
     assert_clean_error(rc, capfd, out, "other_gt.txt")
+
+
+def test_bench_passes_the_sequence_options_on(small_seq, tmp_path, capfd):
+    """bench takes --groundtruth like run: a file whose poses miss every frame is refused by the
+    mapping bench (ground-truth poses), naming that file."""
+    gt = tmp_path / "other_gt.txt"
+    gt.write_text("5000000000.0 0 0 0 0 0 0 1\n5000000001.0 0 0 0 0 0 0 1\n")
+    rc = main(["bench", "--what", "mapping", str(small_seq), "--frames", "2", "--repeats", "1",
+               "--reference-frames", "0", "--groundtruth", str(gt)])
+    assert_clean_error(rc, capfd, None, "other_gt.txt")

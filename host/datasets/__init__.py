@@ -113,6 +113,16 @@ def open_sequence(
     raise InputError(f"{folder}: {what}; understood layouts: {known}")
 
 
+def reader_options(args) -> dict:
+    """The sequence options of a parsed command line (``--calib``, ``--camera``,
+    ``--groundtruth``, ``--fps``, ``--no-photometric``, ``--resize``) as keyword arguments of
+    :func:`open_sequence`, so that every command that takes them passes all of them on."""
+    return {"calib": getattr(args, "calib", None), "camera": getattr(args, "camera", None),
+            "groundtruth": getattr(args, "groundtruth", None), "fps": getattr(args, "fps", None),
+            "photometric": getattr(args, "photometric", True),
+            "resize": getattr(args, "resize", "crop")}
+
+
 def _construct(reader, desc: str, folder: Path, groundtruth, fps, photometric,
                **kwargs) -> SequenceReader:
     """Call ``reader`` with the options it takes; a ground-truth file for a reader without the

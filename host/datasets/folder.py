@@ -21,6 +21,7 @@ grey uint8 -> photometric calibration (if any, float32) -> undistortion ->
 """
 from __future__ import annotations
 
+import abc
 import math
 import os
 import re
@@ -122,7 +123,7 @@ def read_times(path: Path, count: int | None = None) -> np.ndarray:
     return out
 
 
-class ImageSequence(FrameSequence):
+class ImageSequence(FrameSequence, abc.ABC):
     """The :class:`~lsdflow.datasets.SequenceReader` interface on top of ``_read_raw(i)``.
 
     Subclasses set up their lists and call :meth:`_setup` at the end of their constructor, which
@@ -135,11 +136,13 @@ class ImageSequence(FrameSequence):
     T_BS: np.ndarray | None = None
 
     # -- to implement ---------------------------------------------------------------------------
-    def _read_raw(self, i: int) -> np.ndarray:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _read_raw(self, i: int) -> np.ndarray:
+        """Frame ``i`` as the file or container holds it (grey or colour uint8)."""
 
-    def _frame_name(self, i: int) -> str:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _frame_name(self, i: int) -> str:
+        """Frame ``i``'s name for messages (its file, or the video and frame number)."""
 
     # -- set-up ---------------------------------------------------------------------------------
     def _setup(
