@@ -53,6 +53,7 @@ from .lie import SE3, Sim3
 from .opencl import Runtime
 from .posegraph import PoseGraph
 from .pyramid import TrackingReference
+from .stats import percentiles
 from .tracker import DeviceEvaluator, SE3Tracker, TrackerSettings
 
 
@@ -82,14 +83,6 @@ PERMAREF_SETTINGS = TrackerSettings(max_its=(0, 0, 0, 0, 5), lambda_initial=0.0,
                                     convergence_eps=0.98, min_level=4, max_level=4)
 
 
-def _percentiles(values) -> dict:
-    a = np.asarray(values, np.float64)
-    if a.size == 0:
-        return {}
-    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
-            "p99": float(np.percentile(a, 99)), "mean": float(a.mean()), "max": float(a.max())}
-
-
 @dataclass
 class BackendStats:
     """What the back end did (``stats.json``)."""
@@ -109,8 +102,8 @@ class BackendStats:
         return {"keyframes": self.keyframes, "edges_tried": self.edges_tried,
                 "edges_accepted": self.edges_accepted, "loop_edges": self.loop_edges,
                 "parent_fallbacks": self.parent_fallbacks, "optimizations": self.optimizations,
-                "constraint_search_ms": _percentiles(self.search_ms),
-                "optimize_ms": _percentiles(self.optimize_ms), "busy_s": self.busy_s,
+                "constraint_search_ms": percentiles(self.search_ms),
+                "optimize_ms": percentiles(self.optimize_ms), "busy_s": self.busy_s,
                 "searches": self.searches}
 
 

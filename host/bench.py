@@ -18,6 +18,11 @@ from pathlib import Path
 import numpy as np
 
 from . import constants as C
+from .stats import percentiles
+
+
+def _nan_percentiles(values) -> dict:
+    return percentiles(values, empty=float("nan"))
 
 
 def default_bench_sequence(frames: int) -> Path:
@@ -27,15 +32,6 @@ def default_bench_sequence(frames: int) -> Path:
     if not (path / "rgb.txt").is_file():
         render_sequence(path, frames=frames, motion="xyz", seed=0, overwrite=True)
     return path
-
-
-def _percentiles(ms: list[float]) -> dict:
-    a = np.asarray(ms, np.float64)
-    if a.size == 0:
-        return {"median": float("nan"), "p95": float("nan"), "p99": float("nan"),
-                "mean": float("nan"), "max": float("nan")}
-    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
-            "p99": float(np.percentile(a, 99)), "mean": float(a.mean()), "max": float(a.max())}
 
 
 def bench_tracking(args, rt, params: dict) -> dict:
@@ -66,8 +62,8 @@ def bench_tracking(args, rt, params: dict) -> dict:
 
         raise InputError(f"{path}: {len(frames)} frame(s) gave no tracked frame to time; "
                          "bench --what tracking needs at least 2 frames")
-    track = _percentiles([r.track_ms for r in tracked])
-    pyr = _percentiles([r.pyramid_ms for r in system.records])
+    track = _nan_percentiles([r.track_ms for r in tracked])
+    pyr = _nan_percentiles([r.pyramid_ms for r in system.records])
 
     tracker = SE3Tracker()
     ref_ms = []
@@ -151,11 +147,11 @@ def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict
 
         raise InputError(f"{path}: {len(frames)} frame(s) gave no keyframe update to time; "
                          "bench --what mapping needs at least 2 frames")
-    single = _percentiles([m.ms for m in updates])
+    single = _nan_percentiles([m.ms for m in updates])
     repeats = int(getattr(args, "repeats", 1))
     per_update = replay_updates(rt, system.depth.pipe, capture.updates, repeats) \
         if repeats > 1 else [m.ms for m in updates]
-    ms = _percentiles(per_update)
+    ms = _nan_percentiles(per_update)
     hist = np.sum([m.stats["scan_steps_histogram"] for m in updates], axis=0)
     steps = np.repeat(np.arange(len(hist)), hist)[hist[0]:] if hist.sum() > hist[0] else np.zeros(1)
     ref_ms = []
@@ -188,7 +184,7 @@ def bench_mapping(args, rt, tracking_params: dict, mapping_params: dict) -> dict
         "scan_steps_mean": float(steps.mean()),
         "scanned_per_update_median": float(np.median([m.stats["scanned"] for m in updates])),
         "scanned_share_median": float(np.median([m.stats["scanned"] for m in updates])) / (cam.width * cam.height),
-        "keyframe_change_ms_median": _percentiles([m.ms for m in system.map_records if m.kind == "keyframe"]).get("median"),
+        "keyframe_change_ms_median": _nan_percentiles([m.ms for m in system.map_records if m.kind == "keyframe"]).get("median"),
         "params": mapping_params,
         "max_steps": codes.MAX_STEPS,
         **({"compare": compared} if compared is not None else {}),

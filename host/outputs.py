@@ -26,14 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .keyframes import Keyframe, tum_row
-
-
-def _percentiles(values) -> dict:
-    a = np.asarray(values, np.float64)
-    if a.size == 0:
-        return {}
-    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
-            "p99": float(np.percentile(a, 99)), "mean": float(a.mean()), "max": float(a.max())}
+from .stats import percentiles
 
 
 def summarize(records: list, wall_s: float) -> dict:
@@ -160,8 +153,8 @@ def write_outputs(out_dir: str | Path, system, sequence, run_info: dict, wall_s:
         summary.update({
             "pose_source": system.pose_source.name,
             "map_updates": len(updates),
-            "map_ms": _percentiles([m.ms for m in updates]),
-            "keyframe_change_ms": _percentiles([m.ms for m in system.map_records if m.kind == "keyframe"]),
+            "map_ms": percentiles([m.ms for m in updates]),
+            "keyframe_change_ms": percentiles([m.ms for m in system.map_records if m.kind == "keyframe"]),
             "scan_steps_mean": float(np.mean([m.stats["scan_steps_mean"] for m in updates])) if updates else 0.0,
         })
         finished = system.finished

@@ -56,6 +56,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from .errors import InputError, LsdflowError, ParamError
+from .stats import percentiles
 
 PIPELINES = ("tracking", "mapping", "sim3")
 STRATEGIES = ("brute", "random", "tpe", "nsga2")
@@ -193,12 +194,6 @@ def _digest(*arrays) -> str:
     for a in arrays:
         h.update(np.ascontiguousarray(a).tobytes())
     return h.hexdigest()
-
-
-def _percentiles(ms) -> dict:
-    a = np.asarray(ms, np.float64)
-    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
-            "p99": float(np.percentile(a, 99))}
 
 
 # ---------------------------------------------------------------------------- workloads ----
@@ -798,7 +793,7 @@ class Tuner:
                         store[k].append(self.w.run(h, k))
             med_c = [float(np.median(t)) for t in times_c]
             med_b = [float(np.median(t)) for t in times_b]
-            pc, pb = _percentiles(med_c), _percentiles(med_b)
+            pc, pb = percentiles(med_c), percentiles(med_b)
             out.update(median_ms=pc["median"], p95_ms=pc["p95"], p99_ms=pc["p99"],
                        baseline_median_ms=pb["median"],
                        ratio=float(np.sum(med_c) / np.sum(med_b)),
