@@ -62,6 +62,34 @@ MIN_EPL_ANGLE_SQUARED = 0.09
 MIN_USE_GRAD = 5.0
 DIVISION_EPS = 1e-10
 
+# --- line stereo and its variance [7.5, 7.6] -------------------------------------------------
+MAX_IDEPTH_SEARCH = 20.0        # 1/MIN_DEPTH, top of the searched inverse-depth interval
+MIN_EPL_LAMBDA = 0.7            # the scale change lambda must lie in (0.7, 1.4)
+MAX_EPL_LAMBDA = 1.4
+MIN_EPL_POINT_DEPTH = 0.001     # near and far end in front of the reference camera
+MIN_EPL_LENGTH_CLIPPED = 8.0    # segment length after sliding the near end onto the border
+MAX_ERROR_STEREO_PRE_FAC = 4.0  # not found before sub-pixel: E > 4 * MAX_ERROR_STEREO
+MAX_ERROR_STEREO_GRAD_FAC = 20.0  # not found after: E > MAX_ERROR_STEREO + 20 * sqrt(G)
+PHOTO_DISPARITY_FAC = 4.0       # sigma2_photo = 4 * CAMERA_PIXEL_NOISE2 / G
+GEO_DISPARITY_TAU_FAC = 0.25    # tau = 0.25 * (1 + tracking residual)
+DISCRETIZATION_VAR = 0.5        # discretisation term of the observation variance
+DISCRETIZATION_VAR_SUBPIXEL = 0.05
+
+# --- update results: validity cap and stereo skip [7.8] --------------------------------------
+VALIDITY_COUNTER_GRAD_NORM = 255.0  # cap = VALIDITY_COUNTER_MAX + maxGrad * 250 / 255
+SKIP_INC_MIN = 3.0              # inc = max(3, tracked / (mapped + 5)) + floor(L * 10000) mod 2
+SKIP_MAPPED_OFFSET = 5.0
+SKIP_PARITY_SCALE = 10000.0
+SKIP_SHORT_EPL_LENGTH = 1.5     # if L < 1.5: inc *= 3
+SKIP_SHORT_EPL_FAC = 3.0
+
+# --- propagation to a new keyframe [8.3] -----------------------------------------------------
+PROPAGATE_BORDER_LO = 2.1       # kept if 2.1 < u' < w - 3.1 (and v' likewise)
+PROPAGATE_BORDER_HI = 3.1
+
+# --- Sim(3) constraint tracking [1.2, 5]: keeps 100 iterations at level 4 --------------------
+SIM3_MAX_ITS_PER_LEVEL = (5, 20, 50, 100, 100)
+
 # --- regularisation [1.6] --------------------------------------------------------------------
 REG_DIST_VAR = 0.075 ** 2
 

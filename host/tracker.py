@@ -308,7 +308,7 @@ class SE3Tracker:
 # ---------------------------------------------------------------------------------- Sim(3) ----
 #: Sim(3) LM iterations per level 0..4 (facts 1.2, 5): the frame tracker's level-4 override to 0
 #: does not apply to the constraint tracker
-SIM3_MAX_ITS_PER_LEVEL = (5, 20, 50, 100, 100)
+SIM3_MAX_ITS_PER_LEVEL = C.SIM3_MAX_ITS_PER_LEVEL
 #: Sim(3) divergence (facts 5): fewer than 0.5 % of the level's pixels or fewer than 10 points in
 #: bounds, or a step with delta.delta not in [0, 1)
 SIM3_GROUP = LMGroup("Sim3", 7, Sim3.exp, 0.5 * C.MIN_GOODPERALL_PIXEL_ABSMIN, 10, 1.0)

@@ -69,6 +69,33 @@ FACTS: tuple[tuple[str, object, str], ...] = (
     ("MIN_EPL_ANGLE_SQUARED", 0.09, "§1.5, §7.4"),  # 0.3^2
     ("MIN_USE_GRAD", 5.0, "§1.5, §1.7, §16.6"),  # MIN_ABS_GRAD_CREATE = ..._DECREASE = minUseGrad
     ("DIVISION_EPS", 1e-10, "§1.5"),
+    # §7.5 line stereo: create searches [0, 1, 20]; lambda in (0.7, 1.4); ends at z >= 0.001;
+    # >= 8 px after clipping; not found if E > 4·1300 before sub-pixel, > 1300 + 20·√G after
+    ("MAX_IDEPTH_SEARCH", 20.0, "§1.5, §7.5"),
+    ("MIN_EPL_LAMBDA", 0.7, "§7.5"),
+    ("MAX_EPL_LAMBDA", 1.4, "§7.5"),
+    ("MIN_EPL_POINT_DEPTH", 0.001, "§7.5"),
+    ("MIN_EPL_LENGTH_CLIPPED", 8.0, "§7.5"),
+    ("MAX_ERROR_STEREO_PRE_FAC", 4.0, "§7.5"),
+    ("MAX_ERROR_STEREO_GRAD_FAC", 20.0, "§7.5"),
+    # §7.6 variance: 4·σ_I²/G; τ = 0.25·(1 + r); c = 0.05 (sub-pixel) / 0.5
+    ("PHOTO_DISPARITY_FAC", 4.0, "§7.6"),
+    ("GEO_DISPARITY_TAU_FAC", 0.25, "§7.6"),
+    ("DISCRETIZATION_VAR", 0.5, "§7.6"),
+    ("DISCRETIZATION_VAR_SUBPIXEL", 0.05, "§7.6"),
+    # §7.8 validity cap 5 + maxGrad·250/255; skip inc = max(3, tracked/(mapped + 5)) +
+    # (floor(L·10000) mod 2), times 3 if L < 1.5
+    ("VALIDITY_COUNTER_GRAD_NORM", 255.0, "§7.8"),
+    ("SKIP_INC_MIN", 3.0, "§7.8"),
+    ("SKIP_MAPPED_OFFSET", 5.0, "§7.8"),
+    ("SKIP_PARITY_SCALE", 10000.0, "§7.8"),
+    ("SKIP_SHORT_EPL_LENGTH", 1.5, "§7.8"),
+    ("SKIP_SHORT_EPL_FAC", 3.0, "§7.8"),
+    # §8.3 propagation keeps 2.1 < u' < w−3.1 and 2.1 < v' < h−3.1
+    ("PROPAGATE_BORDER_LO", 2.1, "§8.3"),
+    ("PROPAGATE_BORDER_HI", 3.1, "§8.3"),
+    # §1.2 / §5: the Sim(3) constraint tracker keeps 100 iterations at level 4
+    ("SIM3_MAX_ITS_PER_LEVEL", (5, 20, 50, 100, 100), "§1.2, §5"),
     # §1.6 regularisation
     ("REG_DIST_VAR", 0.005625, "§1.6"),  # (0.075 * depthSmoothingFactor)^2, factor 1
     # §0 / §1.7 / §9.1 keyframe selection: the ROS cfg values (settings.cpp has 4 / 3), which
@@ -88,7 +115,7 @@ PROJECT_CHOICES: tuple[tuple[str, object, str], ...] = ()
 #: for a ``#define`` in a kernel source; tolerance 0 means exact (as for FACTS), otherwise the
 #: sheet prints the value rounded ("≈") and this is half its last digit.
 ELSEWHERE: tuple[tuple[str, object, str, float], ...] = (
-    # the Sim(3) constraint tracker keeps 100 iterations at level 4 (no frame-tracker override)
+    # the Sim(3) constraint tracker's settings use lsdflow.constants.SIM3_MAX_ITS_PER_LEVEL
     ("lsdflow.tracker:SIM3_MAX_ITS_PER_LEVEL", (5, 20, 50, 100, 100), "§1.2, §5", 0.0),
     # permaref quick tracking: the "TestTrack" settings, level 4 only
     ("lsdflow.backend:PERMAREF_SETTINGS.lambda_initial", 0.0, "§1.2, §4.8", 0.0),

@@ -44,6 +44,31 @@
 #define LSD_MIN_USE_GRAD 5.0f
 #define LSD_DIVISION_EPS 1e-10f
 
+/* Line stereo and its variance [7.5, 7.6] */
+#define LSD_MAX_IDEPTH_SEARCH 20.0f        /* 1/MIN_DEPTH: top of the searched interval */
+#define LSD_MIN_EPL_LAMBDA 0.7f            /* scale change lambda must lie in (0.7, 1.4) */
+#define LSD_MAX_EPL_LAMBDA 1.4f
+#define LSD_MIN_EPL_POINT_DEPTH 0.001f     /* near/far end must be in front of the ref camera */
+#define LSD_MIN_EPL_LENGTH_CLIPPED 8.0f    /* segment length after sliding onto the border */
+#define LSD_MAX_ERROR_STEREO_PRE_FAC 4.0f  /* not found before sub-pixel: E > 4 * 1300 */
+#define LSD_MAX_ERROR_STEREO_GRAD_FAC 20.0f /* not found after: E > 1300 + 20 * sqrt(G) */
+#define LSD_PHOTO_DISPARITY_FAC 4.0f       /* sigma2_photo = 4 * sigma_I^2 / G */
+#define LSD_GEO_DISPARITY_TAU_FAC 0.25f    /* tau = 0.25 * (1 + tracking residual) */
+#define LSD_DISCRETIZATION_VAR 0.5f        /* discretisation term without sub-pixel */
+#define LSD_DISCRETIZATION_VAR_SUBPIXEL 0.05f
+
+/* Update result handling: validity cap and stereo skip [7.8] */
+#define LSD_VALIDITY_COUNTER_GRAD_NORM 255.0f /* cap 5 + maxGrad * 250 / 255 */
+#define LSD_SKIP_INC_MIN 3.0f              /* inc = max(3, tracked / (mapped + 5)) */
+#define LSD_SKIP_MAPPED_OFFSET 5.0f
+#define LSD_SKIP_PARITY_SCALE 10000.0f     /* + floor(L * 10000) mod 2 */
+#define LSD_SKIP_SHORT_EPL_LENGTH 1.5f     /* if L < 1.5: inc *= 3 */
+#define LSD_SKIP_SHORT_EPL_FAC 3.0f
+
+/* Propagation to a new keyframe [8.3] */
+#define LSD_PROPAGATE_BORDER_LO 2.1f       /* keep if 2.1 < u' < w - 3.1 (and v' likewise) */
+#define LSD_PROPAGATE_BORDER_HI 3.1f
+
 /* Regularisation [1.6] */
 #define LSD_REG_DIST_VAR 0.005625f
 

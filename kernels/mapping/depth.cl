@@ -74,7 +74,7 @@ static inline void map_depth_block(const map_epl e, const map_match *m, const in
     vfloat by = MAP_DEPTH_LANES(vfloat, by);
 
     /* 1, 2: the error too large, or an ambiguous non-adjacent second best */
-    const vint not_found = E > 4.0f * LSD_MAX_ERROR_STEREO;
+    const vint not_found = E > LSD_MAX_ERROR_STEREO_PRE_FAC * LSD_MAX_ERROR_STEREO;
     const vint failed = ((di > 1) | (di < -1)) & (LSD_MIN_DISTANCE_ERROR_STEREO * E > err_second);
 
     /* 3: sub-pixel refinement */
@@ -99,7 +99,8 @@ static inline void map_depth_block(const map_epl e, const map_match *m, const in
     const vint did_subpixel = do_pre | do_post;
 
     /* 4: the error against the gradient along the line */
-    const vint not_found_after = E > LSD_MAX_ERROR_STEREO + sqrt(e.grad_along) * 20.0f;
+    const vint not_found_after =
+        E > LSD_MAX_ERROR_STEREO + sqrt(e.grad_along) * LSD_MAX_ERROR_STEREO_GRAD_FAC;
 
     /* 5: inverse depth, along the dominant axis of the line */
     const vfloat q0 = u.fxi * VCONVERT(float, map_lane_x(x0)) + u.cxi;
@@ -121,13 +122,15 @@ static inline void map_depth_block(const map_epl e, const map_match *m, const in
     const vfloat alpha = VSEL(alpha_y, alpha_x, horizontal);
 
     /* 6: observation variance */
-    const vfloat photo = (4.0f * LSD_CAMERA_PIXEL_NOISE2) / (e.grad_along + LSD_DIVISION_EPS);
-    const float tau = 0.25f * (1.0f + u.tracking_residual);
+    const vfloat photo =
+        (LSD_PHOTO_DISPARITY_FAC * LSD_CAMERA_PIXEL_NOISE2) / (e.grad_along + LSD_DIVISION_EPS);
+    const float tau = LSD_GEO_DISPARITY_TAU_FAC * (1.0f + u.tracking_residual);
     const vfloat gix = 0.5f * e.gx;
     const vfloat giy = 0.5f * e.gy;
     vfloat geo = (gix * e.epx + giy * e.epy) + LSD_DIVISION_EPS;
     geo = ((tau * tau) * (gix * gix + giy * giy)) / (geo * geo);
-    const vfloat disc = VSEL((vfloat)0.5f, (vfloat)0.05f, did_subpixel);
+    const vfloat disc = VSEL((vfloat)LSD_DISCRETIZATION_VAR, (vfloat)LSD_DISCRETIZATION_VAR_SUBPIXEL,
+                             did_subpixel);
     const vfloat var_obs = (alpha * alpha) * (((disc * e.lambda) * e.lambda + geo) + photo);
 
     /* 7: the code, first failing test first */

@@ -153,9 +153,9 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     vfloat mn = c.h.sidepth - sv * LSD_STEREO_EPL_VAR_FAC;
     vfloat mx = c.h.sidepth + sv * LSD_STEREO_EPL_VAR_FAC;
     mn = VSEL(mn, (vfloat)0.0f, mn < 0.0f);
-    mx = VSEL(mx, (vfloat)20.0f, mx > 20.0f);
+    mx = VSEL(mx, (vfloat)LSD_MAX_IDEPTH_SEARCH, mx > LSD_MAX_IDEPTH_SEARCH);
     mn = VSEL(mn, (vfloat)0.0f, create);
-    mx = VSEL(mx, (vfloat)20.0f, create);
+    mx = VSEL(mx, (vfloat)LSD_MAX_IDEPTH_SEARCH, create);
     const vfloat prior = VSEL(c.h.sidepth, (vfloat)1.0f, create);
 
     /* 3. point at infinity and rescale factor */
@@ -179,7 +179,8 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
                  (first_x <= 0.0f) | (first_x >= wb) | (first_y <= 0.0f) | (first_y >= hb) |
                      (last_x <= 0.0f) | (last_x >= wb) | (last_y <= 0.0f) | (last_y >= hb),
                  MAP_CODE_OOB);
-    map_epl_fail(&code, &pending, !((lambda > 0.7f) & (lambda < 1.4f)), MAP_CODE_OOB);
+    map_epl_fail(&code, &pending, !((lambda > LSD_MIN_EPL_LAMBDA) & (lambda < LSD_MAX_EPL_LAMBDA)),
+                 MAP_CODE_OOB);
 
     /* 5. (the keyframe samples: after step 9, for the lanes still pending) */
     if (!VANY(pending)) {
@@ -191,7 +192,7 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     vfloat pc0 = pinf0 + u.kt0 * mx;
     vfloat pc1 = pinf1 + u.kt1 * mx;
     vfloat pc2 = pinf2 + u.kt2 * mx;
-    mx = VSEL(mx, (0.001f - pinf2) / u.kt2, pc2 < 0.001f);
+    mx = VSEL(mx, (LSD_MIN_EPL_POINT_DEPTH - pinf2) / u.kt2, pc2 < LSD_MIN_EPL_POINT_DEPTH);
     pc0 = pinf0 + u.kt0 * mx;
     pc1 = pinf1 + u.kt1 * mx;
     pc2 = pinf2 + u.kt2 * mx;
@@ -200,7 +201,7 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     const vfloat pf0 = pinf0 + u.kt0 * mn;
     const vfloat pf1 = pinf1 + u.kt1 * mn;
     const vfloat pf2 = pinf2 + u.kt2 * mn;
-    map_epl_fail(&code, &pending, (pf2 < 0.001f) | (mx < mn), MAP_CODE_OOB);
+    map_epl_fail(&code, &pending, (pf2 < LSD_MIN_EPL_POINT_DEPTH) | (mx < mn), MAP_CODE_OOB);
     vfloat pfx = pf0 / pf2;
     vfloat pfy = pf1 / pf2;
     map_epl_fail(&code, &pending, VISNAN(pfx + pcx), MAP_CODE_ARITH);
@@ -247,7 +248,8 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
     const vfloat fy = pcy - pfy;
     const vfloat new_len = sqrt(fx * fx + fy * fy);
     map_epl_fail(&code, &pending,
-                 close_out & (map_epl_outside(pcx, pcy, lo, hx, hy) | (new_len < 8.0f)),
+                 close_out & (map_epl_outside(pcx, pcy, lo, hx, hy) |
+                              (new_len < LSD_MIN_EPL_LENGTH_CLIPPED)),
                  MAP_CODE_OOB);
 
     if (!VANY(pending)) {

@@ -41,8 +41,8 @@
  * pixel of an update. */
 static inline float map_integrate_inc_base(const map_update u)
 {
-    const float inc = u.frames_tracked / (u.frames_mapped + 5.0f);
-    return inc < 3.0f ? 3.0f : inc;
+    const float inc = u.frames_tracked / (u.frames_mapped + LSD_SKIP_MAPPED_OFFSET);
+    return inc < LSD_SKIP_INC_MIN ? LSD_SKIP_INC_MIN : inc;
 }
 
 /* One block: the observation o integrated into its hypothesis (head comment). */
@@ -95,10 +95,12 @@ static inline void map_integrate_block(const map_obs o, const map_update u, cons
     const vfloat var_fused = VSEL(h.var, idv, idv < h.var);
     const vint inc5 = h.validity + LSD_VALIDITY_COUNTER_INC;
     const vfloat cap = LSD_VALIDITY_COUNTER_MAX +
-                       (o.maxgrad * LSD_VALIDITY_COUNTER_MAX_VARIABLE) / 255.0f;
+                       (o.maxgrad * LSD_VALIDITY_COUNTER_MAX_VARIABLE) /
+                           LSD_VALIDITY_COUNTER_GRAD_NORM;
     const vint validity_fused = VSEL(inc5, VCONVERT(int, cap), VCONVERT(float, inc5) > cap);
-    vfloat inc = inc_base + VCONVERT(float, VCONVERT(int, o.epl_length * 10000.0f) % 2);
-    inc = VSEL(inc, inc * 3.0f, o.epl_length < 1.5f);
+    vfloat inc =
+        inc_base + VCONVERT(float, VCONVERT(int, o.epl_length * LSD_SKIP_PARITY_SCALE) % 2);
+    inc = VSEL(inc, inc * LSD_SKIP_SHORT_EPL_FAC, o.epl_length < LSD_SKIP_SHORT_EPL_LENGTH);
     const vfloat next_fused = VSEL(h.next_stereo, u.ref_id + inc,
                                      o.epl_length < LSD_MIN_EPL_LENGTH_CROP);
     const vint u_op = VSEL(VSEL(VSEL((vint)MAP_OP_UPDATED, (vint)MAP_OP_UPDATE_INCONSISTENT,

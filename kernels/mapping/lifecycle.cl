@@ -128,7 +128,9 @@ static inline int map_propagate_predict(const map_update u, const int x, const i
     const float nid = 1.0f / p2;
     const float un = (p0 * nid) * u.fx + u.cx;
     const float vn = (p1 * nid) * u.fy + u.cy;
-    if (!(un > 2.1f && vn > 2.1f && un < (float)w - 3.1f && vn < (float)h - 3.1f)) return 0;
+    if (!(un > LSD_PROPAGATE_BORDER_LO && vn > LSD_PROPAGATE_BORDER_LO &&
+          un < (float)w - LSD_PROPAGATE_BORDER_HI && vn < (float)h - LSD_PROPAGATE_BORDER_HI))
+        return 0;
     const int n = (int)(un + 0.5f) + (int)(vn + 0.5f) * w;
     const float g = new_maxgrad[n];
     if (u.use_tracking_flags) {
