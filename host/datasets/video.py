@@ -14,11 +14,25 @@ video. Ground truth only from ``groundtruth=FILE``.
 The constructor opens the video and grabs every frame once (to count them and read their
 times; with ``max_frames``, only that many), and decodes the first. ``seq[i]`` decodes frame i;
 reading in order decodes every frame once, any other order re-opens the file and grabs up to i.
+
+Decoder messages: FFmpeg (through OpenCV) prints its complaints about a damaged file straight to
+the process's standard error (``[mov,mp4,... @ 0x...] moov atom not found``, ``[h264 @ 0x...]
+error while decoding MB ...``). Every open, grab and read runs with file descriptor 2 captured
+(:func:`lsdflow.imageio.captured_stderr`), decoding single-threaded so that a message belongs to
+the call that printed it. A file that does not open gives one :class:`InputError` with the
+decoder's reason; a message while a frame is decoded means the file is damaged or truncated
+there, and is one InputError naming the frame (``--max-frames`` can stop before it), as a PNG
+the decoder complains about is refused (host/imageio.py). Other captured text is dropped: OpenCV's
+own log lines and messages of its built-in AVI parser (``Unexpected element. Expected: LIST``,
+which come with a failed open), and whatever another thread wrote to stderr in that moment (a
+redraw of the progress bar; it is redrawn with the next frame).
 """
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
+from typing import Callable, TypeVar
 
 import cv2
 import numpy as np
@@ -27,6 +41,7 @@ from lsdflow.datasets.folder import ImageSequence, check_fps, check_max_frames
 from lsdflow.datasets.sequence import existing_path
 from lsdflow.datasets.tum import resolve_calibration
 from lsdflow.errors import InputError
+from lsdflow.imageio import captured_stderr
 
 #: File name endings the layout detector takes for a video (case-insensitive).
 VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv")
@@ -34,6 +49,30 @@ VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpe
 
 def is_video(path: Path) -> bool:
     return path.is_file() and path.suffix.lower() in VIDEO_SUFFIXES
+
+
+#: An FFmpeg log line: ``[<component> @ 0x<address>] <message>``.
+_FFMPEG_LINE = re.compile(r"^\[([^\]@]+) @ (?:0x)?[0-9a-fA-F]+\] ?(.*)$")
+#: Decode single-threaded (an open parameter), so that a decoder message is printed during
+#: the call that decoded the damaged frame. Builds without the property decode as they do.
+_OPEN_PARAMS = ([cv2.CAP_PROP_N_THREADS, 1] if hasattr(cv2, "CAP_PROP_N_THREADS") else [])
+
+_T = TypeVar("_T")
+
+
+def quietly(call: Callable[[], _T]) -> tuple[_T, list[str]]:
+    """``call()`` with fd 2 captured: its result and FFmpeg's messages (the ``[... @ 0x...]``
+    prefix removed); any other captured text is dropped (module docstring)."""
+    with captured_stderr() as noise:
+        result = call()
+    found = (_FFMPEG_LINE.match(line.strip()) for line in noise[0].splitlines())
+    return result, [m[2].strip() or m[1].strip() for m in found if m]
+
+
+def _reason(messages: list[str]) -> str:
+    """The decoder's first message, for an error line (one line, at most 120 characters)."""
+    text = " ".join(messages[0].split())
+    return text if len(text) <= 120 else text[:117] + "..."
 
 
 class VideoSequence(ImageSequence):
@@ -58,7 +97,10 @@ class VideoSequence(ImageSequence):
         msec: list[float] = []
         try:
             while max_frames is None or len(msec) < max_frames:
-                if not cap.grab():
+                ok, messages = quietly(cap.grab)
+                if messages:
+                    self._damaged(len(msec), messages)
+                if not ok:
                     break
                 msec.append(float(cap.get(cv2.CAP_PROP_POS_MSEC)))
         finally:
@@ -85,11 +127,22 @@ class VideoSequence(ImageSequence):
         self._setup(stamps, undistorter, None, groundtruth=groundtruth)
 
     def _open(self) -> cv2.VideoCapture:
-        cap = cv2.VideoCapture(str(self.path))
+        cap, messages = quietly(lambda: cv2.VideoCapture(str(self.path), cv2.CAP_ANY,
+                                                         _OPEN_PARAMS))
         if not cap.isOpened():
             cap.release()
-            raise InputError(f"video {self.path} cannot be opened (not a video OpenCV can decode)")
+            why = f": {_reason(messages)}" if messages else ""
+            raise InputError(f"video {self.path} cannot be opened (not a video OpenCV can "
+                             f"decode{why})")
+        if messages:  # opening decodes the first frame
+            cap.release()
+            self._damaged(0, messages)
         return cap
+
+    def _damaged(self, k: int, messages: list[str]) -> None:
+        more = "" if k == 0 else f"; --max-frames {k} reads the frames before it"
+        raise InputError(f"video {self.path} is damaged or truncated at frame {k} (decoder: "
+                         f"{_reason(messages)}){more}")
 
     def _frame_name(self, i: int) -> str:
         return f"{self.path} frame {i}"
@@ -100,10 +153,15 @@ class VideoSequence(ImageSequence):
                 self._cap.release()
             self._cap, self._next = self._open(), 0
         while self._next < i:
-            if not self._cap.grab():
+            ok, messages = quietly(self._cap.grab)
+            if messages:
+                self._damaged(self._next, messages)
+            if not ok:
                 raise InputError(f"video {self.path}: frame {self._next} cannot be read any more")
             self._next += 1
-        ok, img = self._cap.read()
+        (ok, img), messages = quietly(self._cap.read)
+        if messages:
+            self._damaged(i, messages)
         if not ok or img is None:
             raise InputError(f"video {self.path}: frame {i} cannot be decoded")
         self._next = i + 1

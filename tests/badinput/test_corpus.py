@@ -333,3 +333,29 @@ def test_a_terminated_write_leaves_no_staging_folder(tmp_path):
             os.kill(os.getpid(), signal.SIGTERM)
     assert not out.exists()
     assert signal.getsignal(signal.SIGTERM) is before  # the previous handler is back
+
+
+# ------------------------------------------------------------------------------------- video ----
+@pytest.mark.parametrize("case", ["mp4-truncated", "avi-truncated", "mp4-corrupt", "not-a-video"])
+def test_damaged_video_gives_one_line_and_no_decoder_noise(tmp_path, capfd, case):
+    """FFmpeg's own lines (``[mov,mp4,... @ 0x...] moov atom not found``, ``[mjpeg @ ...]
+    overread 8``) used to come before the error line, or instead of one."""
+    from reader_data import write_video
+
+    kind, damage = case.split("-", 1)
+    good = write_video(tmp_path / "v" / f"clip.{'avi' if kind == 'avi' else 'mp4'}",
+                       fourcc="MJPG" if kind == "avi" else "mp4v")
+    data = bytearray(good.read_bytes())
+    if damage == "truncated":
+        data = data[: len(data) * 2 // 3]
+    elif damage == "corrupt":
+        for i in range(len(data) * 6 // 10, len(data) * 6 // 10 + 200, 3):
+            data[i] ^= 0x5A
+    else:
+        data = bytearray(b"this is a text file, not a video\n")
+    bad = good.with_name(f"bad{good.suffix}")
+    bad.write_bytes(bytes(data))
+    out = tmp_path / "out"
+    line = assert_clean_error(run(bad, out), capfd, out, f"video {bad}")
+    assert "cannot be opened" in line or "is damaged or truncated at frame" in line
+    assert not out.exists()
