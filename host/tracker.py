@@ -23,6 +23,13 @@ Loop, per level l = 4 .. 1 (facts 4.6), with T the pose keyframe -> frame:
 Good/bad counts, usage and the per-keypoint good flags (refPixelWasGood, at level 1) come from
 the LAST evaluation, which may belong to a rejected step, exactly as in LSD-SLAM.
 
+Affine brightness (beyond LSD-SLAM, ``TrackerSettings.affine``; docs/photometric.md): the
+frame's gain and offset (a, b) against the keyframe enter the residual, r = (a I_kf + b) - I_frame.
+They alternate with the pose: at the start of every level, after step 1, (a, b) is re-fitted in
+closed form from that evaluation's sums (host/tracking/affine.py) and the pose evaluated again
+with it; the new model is kept only if the error drops. The LM iterations then run with (a, b)
+fixed. Off (the default), (a, b) stays (1, 0) and every pass is LSD-SLAM's, bit for bit.
+
 Sim(3) differs only in its data (facts 5): 7 tangent entries (v, w, sigma), the Sim(3) core's
 normal equations normalised by the photometric plus depth residual count, up to 5, 20, 50, 100,
 100 iterations on levels 0..4 (no level-4 override), divergence below 0.5 % of the level's pixels
@@ -40,14 +47,17 @@ import pyopencl as cl
 
 from . import constants as C
 from .lie import SE3, Sim3
+from .tracking.affine import IDENTITY, AffineSettings, change, fit_affine
 from .tracking.pipeline import TrackingPipeline, TrackResult
 from .tracking.types import FLAG_GOOD, FLAG_IN_BOUNDS
 
 
 class Evaluator(Protocol):
-    """One residual pass at a pose, for a (keyframe, frame) pair fixed at construction."""
+    """One residual pass at a pose (and brightness model (a, b), host/tracking/affine.py), for a
+    (keyframe, frame) pair fixed at construction."""
 
-    def evaluate(self, level: int, R: np.ndarray, t: np.ndarray) -> TrackResult: ...
+    def evaluate(self, level: int, R: np.ndarray, t: np.ndarray,
+                 affine: tuple[float, float] = IDENTITY) -> TrackResult: ...
 
     def good_flags(self, level: int) -> np.ndarray:
         """Per-keypoint good-and-in-bounds of the last evaluation at ``level``, (n,) bool."""
@@ -64,10 +74,11 @@ class DeviceEvaluator:
         self.reference = reference
         self.frame = frame
 
-    def evaluate(self, level: int, R: np.ndarray, t: np.ndarray) -> TrackResult:
+    def evaluate(self, level: int, R: np.ndarray, t: np.ndarray,
+                 affine: tuple[float, float] = IDENTITY) -> TrackResult:
         return self.pipeline.evaluate(self.reference.level(level),
                                       self.frame.tracking_frame(level, self.pipeline.fixed_point),
-                                      self.frame.cameras[level], R, t)
+                                      self.frame.cameras[level], R, t, affine)
 
     def good_flags(self, level: int) -> np.ndarray:
         f = self.pipeline.last_flags()
@@ -108,10 +119,11 @@ class ReferenceEvaluator:
             frames[l] = frame.host_fixed(l) if fixed_point else frame.host_image(l)
         return cls(kps, frames, frame.cameras, fixed_point)
 
-    def evaluate(self, level: int, R: np.ndarray, t: np.ndarray) -> TrackResult:
+    def evaluate(self, level: int, R: np.ndarray, t: np.ndarray,
+                 affine: tuple[float, float] = IDENTITY) -> TrackResult:
         xyzd, iv = self.keypoints[level]
         sums, flags = self._evaluate(xyzd, iv, self.frames[level], R, t, self.cameras[level],
-                                     self.fixed_point)
+                                     self.fixed_point, affine)
         self._flags = flags
         return TrackResult.from_sums(sums, len(xyzd))
 
@@ -135,6 +147,9 @@ class TrackerSettings:
     convergence_eps: float = C.CONVERGENCE_EPS
     min_level: int = C.SE3_TRACKING_MIN_LEVEL
     max_level: int = C.SE3_TRACKING_MAX_LEVEL - 1
+    #: the affine brightness model (module docstring; beyond LSD-SLAM): off keeps (a, b) = (1, 0)
+    affine: bool = False
+    affine_fit: AffineSettings = AffineSettings()
 
 
 @dataclass
@@ -153,6 +168,8 @@ class TrackOutcome:
     evaluations: dict[int, int] = field(default_factory=dict)  #: core passes per level
     good_flags: np.ndarray | None = None  #: level-1 refPixelWasGood per keypoint of that level
     time_ms: float = 0.0
+    #: the frame's brightness against the keyframe, I_frame ~ a I_kf + b ((1, 0) when off)
+    affine: tuple[float, float] = IDENTITY
 
     @property
     def frame_to_keyframe(self) -> SE3:
@@ -202,13 +219,17 @@ class LMRun:
 
 
 def levenberg_marquardt(evaluate: Callable[[int, Any], Any], level_size: Callable[[int], tuple],
-                        T_init: Any, s: TrackerSettings, group: LMGroup) -> LMRun:
+                        T_init: Any, s: TrackerSettings, group: LMGroup,
+                        refine: Callable[[int, Any, Any, Callable], Any] | None = None) -> LMRun:
     """The LM loop over levels ``s.max_level`` .. ``s.min_level`` (facts 4.6, shared by the SE(3)
     frame tracker and the Sim(3) keyframe aligner, facts 5): ONE implementation for both groups.
 
     ``evaluate(level, T)`` returns an object with ``A``, ``b`` (normalised normal equations),
     ``error`` and ``n_in``; the step solves (A + lambda diag(A)) delta = -b and T_new =
     group.exp(delta) T. On divergence the run stops with ``diverged`` and T = T_init.
+    ``refine(level, T, current, run)``: called once per level after step 1 (the brightness
+    model's re-fit, which may change what ``evaluate`` computes); it returns the evaluation to
+    go on from (``current`` or one it made with ``run(level, T)``, which counts it).
     """
     T = T_init
     last_residual = 0.0
@@ -234,6 +255,9 @@ def levenberg_marquardt(evaluate: Callable[[int, Any], Any], level_size: Callabl
         if diverged_at(level, res):
             return lost(res)
         current = res
+        if refine is not None:
+            current = refine(level, T, current, run)
+            res = current
         e_last = current.error
         lam = s.lambda_initial
         its = 0
@@ -284,17 +308,43 @@ class SE3Tracker:
     def __init__(self, settings: TrackerSettings | None = None):
         self.s = settings or TrackerSettings()
 
-    def track(self, ev: Evaluator, T_init: SE3) -> TrackOutcome:
+    def track(self, ev: Evaluator, T_init: SE3,
+              affine: tuple[float, float] = IDENTITY) -> TrackOutcome:
+        """Track from ``T_init`` (keyframe -> frame); with ``settings.affine`` the brightness
+        model starts from ``affine`` (e.g. the previous frame's on this keyframe)."""
         t0 = time.perf_counter()
-        run = levenberg_marquardt(lambda level, T: ev.evaluate(level, T.R, T.t), ev.level_size,
-                                  T_init, self.s, SE3_GROUP)
+        if not self.s.affine:
+            run = levenberg_marquardt(lambda level, T: ev.evaluate(level, T.R, T.t),
+                                      ev.level_size, T_init, self.s, SE3_GROUP)
+            ab = IDENTITY
+        else:
+            state = [tuple(map(float, affine))]
+            fit_s = self.s.affine_fit
+
+            def refine(level, T, current, run_):
+                for _ in range(fit_s.refits_per_level):
+                    ab_new = fit_affine(current.sums, fit_s)
+                    if ab_new is None or change(state[0], ab_new) < fit_s.min_change:
+                        break
+                    old, state[0] = state[0], ab_new
+                    res = run_(level, T)
+                    if not (res.error < current.error and res.n_in == current.n_in):
+                        state[0] = old      # keep the model that fits better
+                        break
+                    current = res
+                return current
+
+            run = levenberg_marquardt(lambda level, T: ev.evaluate(level, T.R, T.t, state[0]),
+                                      ev.level_size, T_init, self.s, SE3_GROUP, refine)
+            ab = state[0]
         res = run.last
         if run.diverged:
             return TrackOutcome(T=T_init, diverged=True, good=False, good_count=res.good,
                                 bad_count=res.bad, n_in=res.n_in, usage=res.usage,
                                 last_residual=0.0, iterations=run.iterations,
                                 evaluations=run.evaluations, good_flags=None,
-                                time_ms=(time.perf_counter() - t0) * 1e3)
+                                time_ms=(time.perf_counter() - t0) * 1e3,
+                                affine=tuple(map(float, affine)))
         w1, h1 = ev.level_size(self.s.min_level)
         good = (res.good / (w1 * h1) > C.MIN_GOODPERALL_PIXEL
                 and res.good / max(res.good + res.bad, 1) > C.MIN_GOODPERGOODBAD_PIXEL)
@@ -302,7 +352,7 @@ class SE3Tracker:
                             bad_count=res.bad, n_in=res.n_in, usage=res.usage,
                             last_residual=run.last_residual, iterations=run.iterations,
                             evaluations=run.evaluations, good_flags=ev.good_flags(self.s.min_level),
-                            time_ms=(time.perf_counter() - t0) * 1e3)
+                            time_ms=(time.perf_counter() - t0) * 1e3, affine=ab)
 
 
 # ---------------------------------------------------------------------------------- Sim(3) ----

@@ -9,4 +9,4 @@ from ..stage import StageLauncher
 
 class TrackFused(StageLauncher):
     kernel_name = "track_fused"
-    args = ("kp_xyzd", "kp_iv", "n_blk", "T", "cam", "frame", "result", "flags")
+    args = ("kp_xyzd", "kp_iv", "n_blk", "T", "cam", "aff_a", "aff_b", "frame", "result", "flags")

@@ -59,7 +59,8 @@ class TrackResult(UsageMixin):
     """One evaluation of the tracking core at one pose (facts 4.3-4.5 normalisations).
 
     ``A = sum(w J J^T) / N`` and ``b = -sum(w r J) / N`` with N the number of in-bounds points; the
-    LM step solves ``(A + lambda diag(A)) delta = -b``. ``error = sum(w r^2) / N``.
+    LM step solves ``(A + lambda diag(A)) delta = -b``. ``error = sum(w r^2) / N``. ``sums`` keeps
+    the raw sums, the brightness fit's five among them (host/tracking/affine.py).
     """
 
     A: np.ndarray
@@ -114,19 +115,23 @@ class TrackingPipeline(ReductionPipeline):
     types = TYPES
 
     def enqueue(self, kps: LevelKeypoints, frame: cl.Buffer, camera, R: np.ndarray,
-                t: np.ndarray) -> None:
-        """Enqueue one pass (no wait). ``R, t``: the pose keyframe -> frame."""
+                t: np.ndarray, affine: tuple[float, float] = (1.0, 0.0)) -> None:
+        """Enqueue one pass (no wait). ``R, t``: the pose keyframe -> frame; ``affine``: the
+        frame's brightness (a, b) against the keyframe (host/tracking/affine.py; (1, 0) is
+        LSD-SLAM's residual, bit for bit)."""
         key = (id(kps), kps.xyzd.int_ptr, id(frame), frame.int_ptr, camera.width, camera.height,
                camera.fx, camera.fy, camera.cx, camera.cy)
         self._enqueue(kps, key, lambda: dict(kp_xyzd=kps.xyzd, kp_iv=kps.iv,
                                              cam=camera_arg(camera), frame=frame,
                                              width=np.int32(camera.width)),
-                      {"T": pose_arg(R, t)})
+                      {"T": pose_arg(R, t), "aff_a": np.float32(affine[0]),
+                       "aff_b": np.float32(affine[1])})
 
     def evaluate(self, kps: LevelKeypoints, frame: cl.Buffer, camera, R: np.ndarray,
-                 t: np.ndarray) -> TrackResult:
-        """One pass at pose (R, t) (keyframe -> frame); blocks until the sums are back."""
-        self.enqueue(kps, frame, camera, R, t)
+                 t: np.ndarray, affine: tuple[float, float] = (1.0, 0.0)) -> TrackResult:
+        """One pass at pose (R, t) (keyframe -> frame) and brightness ``affine``; blocks until
+        the sums are back."""
+        self.enqueue(kps, frame, camera, R, t, affine)
         return TrackResult.from_sums(self._sums(), kps.n)
 
 

@@ -22,7 +22,8 @@ _FIELDS = {
     "track_warped": [("x", "f4"), ("y", "f4"), ("z", "f4"), ("usage", "f4")],
     "track_sample": [("intensity", "f4"), ("gx", "f4"), ("gy", "f4"), ("valid", "i4")],
     "track_term": [("x", "f4"), ("y", "f4"), ("z", "f4"), ("gx", "f4"), ("gy", "f4"),
-                   ("r", "f4"), ("w", "f4"), ("usage", "f4"), ("flags", "i4")],
+                   ("r", "f4"), ("w", "f4"), ("usage", "f4"), ("iref", "f4"), ("inew", "f4"),
+                   ("flags", "i4")],
 }
 TYPES = ElementTypes(_FIELDS)
 POINT_DTYPES = TYPES.point
@@ -45,6 +46,9 @@ def to_blocks(points: np.ndarray, unroll: int) -> np.ndarray:
 
 
 #: number of sums per compute unit in the result buffer (kernels/tracking/params.h TRACK_NSUM)
-NSUM = 32
+NSUM = 37
+#: the five sums of the affine brightness fit in the result: sum w, w K, w K^2, w F, w K F
+#: (K keyframe intensity, F frame intensity; kernels/tracking/accumulate.cl)
+AFFINE_SUMS = slice(32, 37)
 #: indices of the upper triangle of A in the order the kernel accumulates them
 TRIU = triu(6)

@@ -5,7 +5,9 @@
  *   J = [ Gx/z, Gy/z, -(x Gx + y Gy)/z^2, -(x y/z^2) Gx - (1 + y^2/z^2) Gy,
  *         (1 + x^2/z^2) Gx + (x y/z^2) Gy, (-y Gx + x Gy)/z ]
  * and the sums A += w J J^T (21 unique entries), g += w r J, err += w r^2, usage, in-bounds,
- * good and bad counts.
+ * good and bad counts; then the five weighted sums of the affine brightness fit (host/tracker.py
+ * fits I_frame ~ a I_keyframe + b in closed form between LM iterations, docs/photometric.md):
+ * sum w, sum w K, sum w K^2, sum w F, sum w K F with K = iref, F = inew of the term.
  *
  * Banks: every sum is spread over TRACK_BANKS partial sums to hide the adder latency, combined
  * once at the end in a fixed order (the banked accumulator of kernels/common/banked.h, with
@@ -14,8 +16,9 @@
  *
  * Channels  : ch_residual_to_accumulate (track_term) in, n_blk blocks per compute unit
  * Memory out: result[cu * TRACK_NSUM + k], k = 0..20 A (row-major upper triangle), 21..26 g,
- *             27 err, 28 usage, 29 in-bounds count, 30 good count, 31 bad count (raw sums; the
- *             host divides by the in-bounds count and sets b = -g / N)
+ *             27 err, 28 usage, 29 in-bounds count, 30 good count, 31 bad count, 32 sum w,
+ *             33 sum w K, 34 sum w K^2, 35 sum w F, 36 sum w K F (raw sums; the host divides
+ *             by the in-bounds count and sets b = -g / N)
  *             flags[(cu * n_blk + i) * TRACK_UNROLL + lane] = flags of that keypoint
  * Arguments : n_blk, result, flags
  * Parameters: TRACK_BANKS, TRACK_UNROLL, TRACK_CU
@@ -64,6 +67,12 @@ static inline void track_acc_add(vfloat bank[TRACK_NSUM], const track_term t)
     bank[29] += VSEL(zero, one, inb);
     bank[30] += VSEL(zero, one, inb & good);
     bank[31] += VSEL(zero, one, inb & ~good);
+    const vfloat wk = t.w * t.iref; /* w, iref, inew are 0 outside the image (residual stage) */
+    bank[32] += t.w;
+    bank[33] += wk;
+    bank[34] += wk * t.iref;
+    bank[35] += t.w * t.inew;
+    bank[36] += wk * t.inew;
 }
 
 #ifndef LSD_FUNCTIONS_ONLY

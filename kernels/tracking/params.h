@@ -72,7 +72,8 @@
 #define TRACK_LANE_BANKS (TRACK_BANKS / TRACK_UNROLL)
 
 /* Number of accumulated sums per bank: 21 (A, upper triangle) + 6 (g = sum w r J) + error +
- * usage + in-bounds count + good count + bad count = 32. */
-#define TRACK_NSUM 32
+ * usage + in-bounds count + good count + bad count + the 5 sums of the affine brightness fit
+ * (w, w K, w K^2, w F, w K F) = 37. */
+#define TRACK_NSUM 37
 
 #endif /* LSD_TRACKING_PARAMS_H */

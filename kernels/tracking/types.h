@@ -54,10 +54,12 @@ typedef struct {
 } track_sample;
 
 /* ch_residual_to_accumulate: everything the linear-system unit needs. gx, gy are scaled by the
- * focal lengths; w is the final (Huber x variance) weight. flags: bit 0 in bounds, bit 1 good.
- * An invalid lane carries zeros (z = 1) and flags 0. */
+ * focal lengths; w is the final (Huber x variance) weight. iref, inew: the keyframe intensity
+ * (before the affine brightness model) and the frame's interpolated intensity, for the sums of
+ * the brightness fit. flags: bit 0 in bounds, bit 1 good. An invalid lane carries zeros (z = 1)
+ * and flags 0. */
 typedef struct {
-    vfloat x, y, z, gx, gy, r, w, usage;
+    vfloat x, y, z, gx, gy, r, w, usage, iref, inew;
     vint flags;
 } track_term;
 

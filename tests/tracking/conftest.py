@@ -187,15 +187,17 @@ def pad_slots(xyzd: np.ndarray, iv: np.ndarray, compute_units: int, unroll: int
 
 
 def reference_chain(xyzd: np.ndarray, iv: np.ndarray, pixels: np.ndarray, R: np.ndarray,
-                    t: np.ndarray, camera: Camera, fixed_point: bool) -> dict[str, np.ndarray]:
+                    t: np.ndarray, camera: Camera, fixed_point: bool,
+                    affine: tuple[float, float] = (1.0, 0.0)) -> dict[str, np.ndarray]:
     """Every channel's contents according to the NumPy references, keyed by channel name.
 
-    Also ``"sums"`` and ``"flags"`` (the accumulate outputs).
+    Also ``"sums"`` and ``"flags"`` (the accumulate outputs). ``affine``: the frame's brightness
+    (a, b) against the keyframe (the residual stage's aff_a, aff_b).
     """
     points, attrs = track_read(xyzd, iv)
     uv, warped = track_project(points, R, t, camera)
     samples = track_interp(pixels, uv, fixed_point)
-    terms = track_residual(attrs, warped, samples, R, t, camera)
+    terms = track_residual(attrs, warped, samples, R, t, camera, affine)
     sums, flags = track_accumulate(terms)
     return {"ch_read_to_project": points, "ch_read_to_residual": attrs,
             "ch_project_to_interp": uv, "ch_project_to_residual": warped,
@@ -268,13 +270,13 @@ def assert_fields(actual: np.ndarray, expected: np.ndarray, what: str) -> None:
 
 # -------------------------------------------------------------------------- sum tolerances ----
 SUM_NAMES = ([f"A[{i},{j}]" for i, j in TRIU] + [f"g[{i}]" for i in range(6)]
-             + ["err", "usage", "n_in", "good", "bad"])
+             + ["err", "usage", "n_in", "good", "bad", "w", "wK", "wK^2", "wF", "wKF"])
 #: the three count sums (in-bounds, good, bad): float sums of 0/1, exact below 2^24
 COUNT_SLICE = slice(29, 32)
 
 
 def sum_scales(terms: np.ndarray) -> np.ndarray:
-    """(32,) sum over in-bounds points of |each summand| (float64): the condition of each sum."""
+    """(37,) sum over in-bounds points of |each summand| (float64): the condition of each sum."""
     t = terms[(terms["flags"] & 1) != 0]
     J = np.abs(track_jacobian(t).astype(np.float64))
     w = np.abs(t["w"].astype(np.float64))
@@ -285,6 +287,9 @@ def sum_scales(terms: np.ndarray) -> np.ndarray:
     s[21:27] = (w * r) @ J
     s[27] = np.sum(w * r * r)
     s[28] = np.sum(np.abs(t["usage"].astype(np.float64)))
+    k = np.abs(t["iref"].astype(np.float64))
+    f = np.abs(t["inew"].astype(np.float64))
+    s[32:37] = [np.sum(w), np.sum(w * k), np.sum(w * k * k), np.sum(w * f), np.sum(w * k * f)]
     return s
 
 
@@ -305,7 +310,7 @@ def sum_tolerance(scales: np.ndarray, n_blk: int, unroll: int) -> np.ndarray:
 
 def banked_sums(terms: np.ndarray, compute_units: int, n_blk: int, unroll: int,
                 banks: int) -> np.ndarray:
-    """(compute_units, 32) float32: the kernel's own float32 sums, in its fixed order.
+    """(compute_units, 37) float32: the kernel's own float32 sums, in its fixed order.
 
     The reference (track_accumulate) gives the exact float64 sums; the kernel adds float32
     summands into TRACK_BANKS partial sums (lane l of block i into lane-bank set i mod
@@ -315,7 +320,8 @@ def banked_sums(terms: np.ndarray, compute_units: int, n_blk: int, unroll: int,
     sums must have the same bits.
     The summands are formed as in track_acc_add: J zeroed outside the image, w J_i J_j as
     (w J_i) J_j, w r J_i as (w r) J_i, w r r, usage and the three counts (r, w, usage are not
-    masked there: the residual stage makes them 0 outside the image).
+    masked there: the residual stage makes them 0 outside the image), then the brightness fit's
+    w, (w K), (w K) K, w F, (w K) F.
     """
     lane_banks = banks // unroll
     assert lane_banks * unroll == banks and len(terms) == compute_units * n_blk * unroll
@@ -337,6 +343,12 @@ def banked_sums(terms: np.ndarray, compute_units: int, n_blk: int, unroll: int,
         S[..., 29] = np.where(inb, 1, 0)
         S[..., 30] = np.where(inb & good, 1, 0)
         S[..., 31] = np.where(inb & ~good, 1, 0)
+        wk = w * t["iref"]
+        S[..., 32] = w
+        S[..., 33] = wk
+        S[..., 34] = wk * t["iref"]
+        S[..., 35] = w * t["inew"]
+        S[..., 36] = wk * t["inew"]
         acc = np.zeros((compute_units, lane_banks, unroll, NSUM), np.float32)
         for i in range(n_blk):
             acc[:, i % lane_banks] += S[:, i]

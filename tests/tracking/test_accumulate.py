@@ -1,8 +1,8 @@
 """Stage 5 alone (kernels/tracking/accumulate.cl) against host/reference/tracking/accumulate.py.
 
 Input: the reference residual stage's terms for every slot. Output: per-compute-unit sums and
-per-slot flags in memory. Flags are copied, so they agree exactly. Each compute unit's 32 sums
-are held two ways:
+per-slot flags in memory. Flags are copied, so they agree exactly. Each compute unit's 37 sums
+(the pose system's 32 and the brightness fit's 5) are held two ways:
 
 * bit for bit to conftest.banked_sums, which replays the kernel's float32 additions in its fixed
   bank/lane order (the order is part of the design: deterministic, independent of timing);
@@ -43,13 +43,16 @@ def _run_accumulate(runtime, terms, unroll, cu, banks, n_blk):
     return result_host.reshape(cu, NSUM), flags_host
 
 
-@pytest.mark.parametrize("bank_factor", [1, 2])
-@pytest.mark.parametrize("cu", [1, 2])
-@pytest.mark.parametrize("unroll", [1, 4, 16])
+@pytest.mark.parametrize("unroll, cu, bank_factor, affine",
+                         [(u, c, b, (1.0, 0.0)) for u in (1, 4, 16) for c in (1, 2) for b in (1, 2)]
+                         + [(16, 2, 2, (0.8662, 9.25)), (4, 1, 1, (1.25, -3.5))])
 def test_accumulate_matches_reference(runtime, camera, frame, keypoints, unroll, cu,
-                                      bank_factor):
+                                      bank_factor, affine):
+    """Every layout with the identity brightness model, two with a gain and offset (the terms'
+    r and w change; the fit's five sums are held like the others)."""
     px, pv, n_blk = pad_slots(*keypoints, cu, unroll)
-    ref = reference_chain(px, pv, frame_pixels(frame, True), *small_motion(), camera, True)
+    ref = reference_chain(px, pv, frame_pixels(frame, True), *small_motion(), camera, True,
+                          affine)
     terms = ref["ch_residual_to_accumulate"]
     sums, flags = _run_accumulate(runtime, terms, unroll, cu, bank_factor * unroll, n_blk)
     assert_exact(flags, ref["flags"], "flags")

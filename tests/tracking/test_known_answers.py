@@ -13,6 +13,9 @@
         gradient_error_bound); A and g must match within that bound propagated through J.
 (c) Usage: a fronto-parallel plane translated along the optical axis: moving closer keeps
     every point's usage min(1, z/z') at 1, moving away to z' = 2z makes it exactly 1/2.
+(d) Brightness: a frame that is exactly a I + b of the keyframe, at the identity pose, has zero
+    residual with (a, b) given to the kernel, and the closed-form fit from the sums of a pass
+    with (1, 0) recovers (a, b).
 """
 from __future__ import annotations
 
@@ -23,6 +26,7 @@ import pyopencl as cl
 import pytest
 
 from lsdflow.lie import SE3
+from lsdflow.tracking.affine import AffineSettings, fit_affine
 from lsdflow.reference.tracking.accumulate import track_jacobian
 from lsdflow.tracking.accumulate import TrackAccumulate
 from lsdflow.tracking.pipeline import LevelKeypoints, TrackingPipeline, sums_to_system
@@ -95,6 +99,58 @@ def test_keyframe_against_itself_has_zero_residual(runtime, frame, variant, fixe
     terms = reference_chain(xyzd, iv, frame_pixels(frame, fixed_point), R, t, camera,
                             bool(fixed_point))["ch_residual_to_accumulate"]
     assert_exact(terms["r"], np.zeros(len(xyzd), np.float32), "reference residuals")
+
+
+# ---------------------------------------------------------------------------- (d) brightness --
+#: a gain and offset under which the level-1 frame (multiples of 1/4 in [10, 245]) stays exact
+#: in float32 and in Q8.8 (multiples of 3/16 plus 20, inside [27.5, 203.75])
+GAIN, OFFSET = 0.75, 20.0
+
+
+@pytest.mark.parametrize("fixed_point", [0, 1])
+@pytest.mark.parametrize("variant", ["dataflow", "fused"])
+def test_frame_that_is_an_affine_map_of_the_keyframe_has_zero_residual_and_gives_a_b(
+        runtime, frame, variant, fixed_point):
+    camera = DYADIC_CAMERA
+    xyzd, iv, inside = _self_keypoints(camera, frame)
+    moved = (np.float32(GAIN) * frame + np.float32(OFFSET)).astype(np.float32)
+    pipe = _pipeline(runtime, variant, fixed_point)
+    R, t = np.eye(3, dtype=np.float32), np.zeros(3, np.float32)
+    kps = LevelKeypoints.upload(runtime.context, 1, xyzd, iv, np.arange(len(xyzd)),
+                                pipe.compute_units, pipe.unroll)
+    fb = frame_buffer(runtime, frame_pixels(moved, fixed_point))
+    res = pipe.evaluate(kps, fb, camera, R, t, (GAIN, OFFSET))
+    n_in = int(np.count_nonzero(inside))
+    assert_exact(pipe.last_flags(), np.where(inside, 3, 0).astype(np.uint8), "flags")
+    assert (res.n_in, res.good, res.bad) == (n_in, n_in, 0)
+    assert res.error == 0.0 and np.all(res.b == 0.0)
+    # without the model the same pass has a large residual, and its sums give (a, b) back
+    plain = pipe.evaluate(kps, fb, camera, R, t)
+    assert plain.error > 1.0
+    exact = fit_affine(plain.sums, AffineSettings(prior_a=0.0, prior_b=0.0))
+    assert exact == pytest.approx((GAIN, OFFSET), rel=1e-5, abs=1e-3)
+    # the default prior pulls a towards 1 by prior_a / (weighted variance + prior_a): a little
+    a, b = fit_affine(plain.sums)
+    assert abs(a - GAIN) < 0.02 and abs(b - OFFSET) < 3.0
+    assert abs(a - 1.0) < abs(GAIN - 1.0)
+
+
+def test_affine_fit_of_a_flat_frame_keeps_the_gain_and_fits_the_offset():
+    """A textureless patch (all keyframe intensities equal) cannot tell gain from offset: the
+    prior keeps a near 1 and the offset takes most of the brightness change (a K + b = F still);
+    no weight gives no fit."""
+    sums = np.zeros(NSUM)
+    w, K, F = 10.0, 100.0, 130.0
+    sums[32:37] = [w, w * K, w * K * K, w * F, w * K * F]
+    a, b = fit_affine(sums)
+    assert abs(a - 1.0) < 0.05 and b > 25.0 and abs(a * K + b - F) < 0.1
+    assert fit_affine(np.zeros(NSUM)) is None
+    # a wild estimate is clamped to the allowed range
+    sums[32:37] = [1.0, 10.0, 200.0, 250.0, 5000.0]   # F = 25 K (E[K] = 10, E[K^2] = 200)
+    assert fit_affine(sums, AffineSettings(prior_a=0.0, prior_b=0.0, a_range=(0.0, 100.0))
+                      ) == pytest.approx((25.0, 0.0), abs=1e-9)
+    a, b = fit_affine(sums, AffineSettings(prior_a=0.0, prior_b=0.0))
+    assert (a, b) == (AffineSettings().a_range[1], pytest.approx(0.0, abs=1e-9))
 
 
 # ------------------------------------------------------------------------------ (b) Jacobian --

@@ -1,7 +1,7 @@
 """The whole tracking core: dataflow (five stage kernels + emulated channels) and fused variants.
 
 Every parameter setting is held to the NumPy reference (lsdflow.reference.tracking.evaluate):
-per-keypoint flags exactly; each compute unit's 32 float32 sums bit for bit to
+per-keypoint flags exactly; each compute unit's 37 float32 sums bit for bit to
 conftest.banked_sums (the reference chain's terms added in the kernel's fixed bank/lane order),
 and the host's float64 total of them bit for bit; and the total within the float32 summation
 bound of conftest.sum_tolerance of the exact float64 reference sums (by design the one
@@ -43,23 +43,24 @@ def _upload(runtime, pipe: TrackingPipeline, xyzd, iv) -> LevelKeypoints:
                                  pipe.compute_units, pipe.unroll)
 
 
-def _run(runtime, params, camera, frame, keypoints, R, t):
+def _run(runtime, params, camera, frame, keypoints, R, t, affine=(1.0, 0.0)):
     """A fresh pipeline evaluated once: (pipeline, TrackResult, flags)."""
     pipe = TrackingPipeline(runtime, params)
     kps = _upload(runtime, pipe, *keypoints)
     res = pipe.evaluate(kps, frame_buffer(runtime, frame_pixels(frame, pipe.fixed_point)),
-                        camera, R, t)
+                        camera, R, t, affine)
     return pipe, res, pipe.last_flags()
 
 
 def _check_against_reference(res: TrackResult, flags, pipe, camera, frame, keypoints, R, t,
-                             what: str, result_host: np.ndarray | None = None) -> None:
+                             what: str, result_host: np.ndarray | None = None,
+                             affine=(1.0, 0.0)) -> None:
     """``result_host``: the per-CU sums of this evaluation (default: the pipeline's last)."""
     xyzd, iv = keypoints
     pixels = frame_pixels(frame, pipe.fixed_point)
-    sums, ref_flags = evaluate(xyzd, iv, pixels, R, t, camera, pipe.fixed_point)
+    sums, ref_flags = evaluate(xyzd, iv, pixels, R, t, camera, pipe.fixed_point, affine)
     assert_exact(flags, ref_flags, f"{what}: flags")
-    terms = reference_chain(xyzd, iv, pixels, R, t, camera, pipe.fixed_point)[
+    terms = reference_chain(xyzd, iv, pixels, R, t, camera, pipe.fixed_point, affine)[
         "ch_residual_to_accumulate"]
     tol = sum_tolerance(sum_scales(terms), pipe.blocks_per_cu(len(xyzd)), pipe.unroll)
     assert_sums_close(res.sums, sums, tol, what)
@@ -67,7 +68,7 @@ def _check_against_reference(res: TrackResult, flags, pipe, camera, frame, keypo
     # bit for bit: every slot's terms (padding included) added in the kernel's order
     cu, unroll = pipe.compute_units, pipe.unroll
     px, pv, n_blk = pad_slots(xyzd, iv, cu, unroll)
-    slot_terms = reference_chain(px, pv, pixels, R, t, camera, pipe.fixed_point)[
+    slot_terms = reference_chain(px, pv, pixels, R, t, camera, pipe.fixed_point, affine)[
         "ch_residual_to_accumulate"]
     per_cu = banked_sums(slot_terms, cu, n_blk, unroll, int(pipe.params["TRACK_BANKS"]))
     got = pipe.result_host if result_host is None else result_host
@@ -86,6 +87,28 @@ def test_pipeline_matches_reference(runtime, camera, frame, keypoints, setting, 
     R, t = small_motion()
     pipe, res, flags = _run(runtime, _params(setting, variant), camera, frame, keypoints, R, t)
     _check_against_reference(res, flags, pipe, camera, frame, keypoints, R, t, variant)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("setting", [SETTINGS[1], SETTINGS[3]],
+                         ids=lambda s: "cu%d-u%d-b%d-fp%d-g%d" % s)
+def test_pipeline_with_a_brightness_model_matches_reference(runtime, camera, frame, keypoints,
+                                                            setting, variant):
+    """(a, b) != (1, 0) as runtime arguments: the same holds (flags, per-CU sums bit for bit,
+    the brightness fit's sums included); and re-binding (a, b) on one pipeline changes the
+    result, and going back to (1, 0) repeats the identity model's bits."""
+    R, t = small_motion()
+    affine = (0.9137, 5.625)
+    pipe, res, flags = _run(runtime, _params(setting, variant), camera, frame, keypoints, R, t,
+                            affine)
+    _check_against_reference(res, flags, pipe, camera, frame, keypoints, R, t,
+                             f"{variant} a, b = {affine}", affine=affine)
+    kps = _upload(runtime, pipe, *keypoints)
+    fb = frame_buffer(runtime, frame_pixels(frame, pipe.fixed_point))
+    plain = pipe.evaluate(kps, fb, camera, R, t)
+    _, fresh, _ = _run(runtime, _params(setting, variant), camera, frame, keypoints, R, t)
+    assert_bitexact(plain.sums, fresh.sums, "(1, 0) after (a, b) vs a fresh pipeline")
+    assert plain.error != res.error
 
 
 @pytest.mark.parametrize("setting", SETTINGS, ids=lambda s: "cu%d-u%d-b%d-fp%d-g%d" % s)

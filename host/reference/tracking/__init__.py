@@ -19,15 +19,17 @@ from .residual import track_residual
 
 
 def evaluate(kp_xyzd: np.ndarray, kp_iv: np.ndarray, frame: np.ndarray, R: np.ndarray,
-             t: np.ndarray, camera, fixed_point: bool) -> tuple[np.ndarray, np.ndarray]:
-    """All five stages for keypoints (n,4)/(n,2), a frame (H,W) and pose keyframe -> frame.
+             t: np.ndarray, camera, fixed_point: bool,
+             affine: tuple[float, float] = (1.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    """All five stages for keypoints (n,4)/(n,2), a frame (H,W), pose keyframe -> frame and the
+    frame's brightness (a, b) against the keyframe.
 
-    Returns (sums (32,) float64 as the kernel's result layout, flags (n,) uint8).
+    Returns (sums (37,) float64 as the kernel's result layout, flags (n,) uint8).
     """
     points, attrs = track_read(kp_xyzd, kp_iv)
     uv, warped = track_project(points, R, t, camera)
     samples = track_interp(frame, uv, fixed_point)
-    terms = track_residual(attrs, warped, samples, R, t, camera)
+    terms = track_residual(attrs, warped, samples, R, t, camera, affine)
     return track_accumulate(terms)
 
 

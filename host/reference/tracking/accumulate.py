@@ -25,7 +25,7 @@ def track_jacobian(terms: np.ndarray) -> np.ndarray:
 
 
 def track_accumulate(terms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """TRACK_TERM array -> (sums (32,) float64 in the kernel's result layout, flags (n,) uint8).
+    """TRACK_TERM array -> (sums (37,) float64 in the kernel's result layout, flags (n,) uint8).
 
     Sums are over in-bounds points only and accumulated in float64 (no banks: the exact answer).
     """
@@ -45,4 +45,8 @@ def track_accumulate(terms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     good = (t["flags"] & FLAG_GOOD) != 0
     sums[30] = np.count_nonzero(good)
     sums[31] = len(t) - sums[30]
+    # the affine brightness fit's sums: w, w K, w K^2, w F, w K F (host/tracking/affine.py)
+    k = t["iref"].astype(np.float64)
+    f = t["inew"].astype(np.float64)
+    sums[32:37] = [np.sum(w), np.sum(w * k), np.sum(w * k * k), np.sum(w * f), np.sum(w * k * f)]
     return sums, terms["flags"].astype(np.uint8)
