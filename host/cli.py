@@ -77,6 +77,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "lock-step, tracking waits for mapping)")
     p.add_argument("--no-backend", action="store_true",
                    help="visual odometry only: no pose graph, loop closure or relocalisation")
+    v = p.add_mutually_exclusive_group()
+    v.add_argument("--viewer", action="store_true",
+                   help="watch the run live in the rerun viewer (spawned; needs "
+                        "pip install \"lsdflow[viewer]\"): frame, keyframe inverse depth, "
+                        "trajectory, point cloud, loop edges")
+    v.add_argument("--viewer-save", metavar="FILE.rrd",
+                   help="the same as --viewer, written to a rerun recording FILE.rrd (outside "
+                        "--out) instead of a window: for machines without a display; open it "
+                        "with `rerun FILE.rrd`")
 
     p = sub.add_parser("demo", help="render a small synthetic sequence and run monocular SLAM on it")
     p.add_argument("--out", type=Path, default=Path("lsdflow-demo"), metavar="DIR",
@@ -200,7 +209,15 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
     from .system import build_system
     from .io import check_output_dir
 
+    viewer_save = getattr(args, "viewer_save", None)
+    want_viewer = bool(getattr(args, "viewer", False)) or viewer_save is not None
+    if want_viewer:  # before any work; with the viewer off rerun is never imported
+        from .viewer import check_save_path, require_rerun
+
+        require_rerun("--viewer-save" if viewer_save is not None else "--viewer")
     check_output_dir(args.out)  # the raw text: Path("") would be the current folder
+    if viewer_save is not None:
+        check_save_path(viewer_save, args.out)
     depth_source = getattr(args, "depth_source", "mapping")
     pose_source = getattr(args, "pose_source", "track")
     if depth_source == "dataset" and pose_source != "track":
@@ -246,10 +263,27 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
     def progress(n, rec):
         bar.update(n, f"kf {rec.keyframe_id} {rec.track_ms:5.1f} ms" + (" LOST" if rec.lost else ""))
 
-    timing = (run_realtime if realtime else run_lockstep)(system, seq, progress=progress)
-    bar.close()
-    info["run_timing"] = timing.as_json()
-    return write_outputs(args.out, system, seq, info, timing.wall_s)
+    viewer = None
+    if want_viewer:
+        from .viewer import RerunViewer
+
+        viewer = RerunViewer(seq.camera, save=viewer_save, spawn=viewer_save is None)
+    try:
+        timing = (run_realtime if realtime else run_lockstep)(system, seq, progress=progress,
+                                                              observer=viewer)
+        bar.close()
+        info["run_timing"] = timing.as_json()
+        if viewer is not None:
+            viewer.flush()
+            info["viewer"] = viewer.summary()
+        result = write_outputs(args.out, system, seq, info, timing.wall_s)
+    except BaseException:
+        if viewer is not None:
+            viewer.close(ok=False)  # no half-written recording
+        raise
+    if viewer is not None:
+        viewer.close(ok=True)
+    return result
 
 
 #: the demo's sequence: the rendered 'loop' motion at 320x240, 15 frames/s; one lap is

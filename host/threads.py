@@ -98,8 +98,11 @@ class RunTiming:
         return out
 
 
-def run_lockstep(system, sequence, progress=None) -> RunTiming:
-    """Every frame, in order, tracked then mapped (see the module docstring)."""
+def run_lockstep(system, sequence, progress=None, observer=None) -> RunTiming:
+    """Every frame, in order, tracked then mapped (see the module docstring). ``observer`` (e.g.
+    :class:`lsdflow.viewer.RerunViewer`; None: off, no cost) is told ``on_frame(system, frame,
+    record)`` after each frame and ``on_close(system)`` after the last optimisation; it only
+    reads."""
     timing = RunTiming("lockstep", frames=len(sequence))
     reader = FrameReader(sequence)
     t0 = time.perf_counter()
@@ -109,9 +112,13 @@ def run_lockstep(system, sequence, progress=None) -> RunTiming:
             rec = system.process(frame)
             timing.latency_ms.append((time.perf_counter() - t1) * 1e3)
             timing.processed += 1
+            if observer is not None:
+                observer.on_frame(system, frame, rec)
             if progress is not None:
                 progress(n, rec)
         system.close()
+        if observer is not None:
+            observer.on_close(system)
     finally:
         reader.close()
     timing.wall_s = time.perf_counter() - t0
@@ -119,11 +126,11 @@ def run_lockstep(system, sequence, progress=None) -> RunTiming:
     return timing
 
 
-def run_realtime(system, sequence, paced: bool = True, progress=None) -> RunTiming:
+def run_realtime(system, sequence, paced: bool = True, progress=None, observer=None) -> RunTiming:
     """Frames at the sequence's rate (``paced``: frame i arrives at its timestamp after the first
     one's) or as fast as tracking takes them; see the module docstring. ``latency_ms``: from a
     frame's arrival to its pose. A frame taken more than half a frame period after its arrival is
-    tracked but not mapped."""
+    tracked but not mapped. ``observer``: as in :func:`run_lockstep` (in the tracking thread)."""
     timing = RunTiming("realtime" if paced else "realtime-unpaced", frames=len(sequence))
     reader = FrameReader(sequence)
     it = iter(reader)
@@ -171,9 +178,13 @@ def run_realtime(system, sequence, paced: bool = True, progress=None) -> RunTimi
             rec = system.process(take, map_frame=not late)
             timing.latency_ms.append((time.perf_counter() - t_in) * 1e3)
             timing.processed += 1
+            if observer is not None:
+                observer.on_frame(system, take, rec)
             if progress is not None:
                 progress(timing.processed + timing.dropped, rec)
         system.close()
+        if observer is not None:
+            observer.on_close(system)
     finally:
         reader.close()
     timing.wall_s = time.perf_counter() - t0

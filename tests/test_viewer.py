@@ -1,0 +1,255 @@
+"""The optional rerun viewer (``lsdflow run ... --viewer`` / ``--viewer-save FILE.rrd``).
+
+* Off costs nothing: ``import lsdflow.cli`` and a whole run without the flag do not import rerun
+  (a fresh interpreter, so that no other test's import counts).
+* The hook does not change outputs: a run with ``--viewer-save`` writes the same trajectory.txt
+  and keyframes.txt as one without, byte for byte.
+* The recording holds what the viewer is for: read back with rerun's own reader
+  (``rerun.chunk.RrdReader``), the entity paths of the frame, the keyframe's inverse depth, the
+  trajectory, the camera and every finished keyframe's points exist on the ``frame`` timeline,
+  and the points placed by their keyframes' last transforms are the run's map.ply.
+* Missing rerun (the import blocked) is one line ``lsdflow: error: --viewer needs rerun: ...``,
+  exit 2, before any work; a bad ``--viewer-save`` path too; a failing run leaves no recording.
+
+The sequence: 16 rendered frames at 320x240 of the fast-rotate motion (3 keyframes, so the back
+end optimises and moves a keyframe while the run goes on). No GUI is ever spawned.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lsdflow.cli import main
+from lsdflow.lie import SE3, Sim3
+from lsdflow.pointcloud import keyframe_points
+from lsdflow.synth import render_sequence
+from lsdflow.viewer import constraint_segments, idepth_image, keyframe_cloud
+
+FRAMES = 16
+INSTALL_LINE = 'lsdflow: error: --viewer needs rerun: pip install "lsdflow[viewer]"'
+
+
+def _rerun():
+    return pytest.importorskip("rerun", reason="rerun-sdk is not installed (pip install "
+                                               "\"lsdflow[viewer]\")")
+
+
+@pytest.fixture(scope="module")
+def seq(tmp_path_factory) -> Path:
+    return render_sequence(tmp_path_factory.mktemp("viewer") / "rot16", frames=FRAMES,
+                           motion="fast-rotate", width=320, height=240)
+
+
+@pytest.fixture(scope="module")
+def off_run(seq, tmp_path_factory):
+    """A run without the viewer in a fresh interpreter; its sys.modules after the run."""
+    out = tmp_path_factory.mktemp("viewer") / "off"
+    code = ("import sys\n"
+            "import lsdflow.cli\n"
+            "assert 'rerun' not in sys.modules, 'import lsdflow.cli imported rerun'\n"
+            f"rc = lsdflow.cli.main(['run', {str(seq)!r}, '--out', {str(out)!r}, '--quiet'])\n"
+            "print('RERUN' if any(m == 'rerun' or m.startswith('rerun.') or m.startswith("
+            "'rerun_') for m in sys.modules) else 'NO-RERUN', rc)\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    return out, p.stdout.strip().splitlines()[-1]
+
+
+@pytest.fixture(scope="module")
+def on_run(seq, tmp_path_factory):
+    _rerun()
+    d = tmp_path_factory.mktemp("viewer")
+    rrd = d / "run.rrd"
+    assert main(["run", str(seq), "--out", str(d / "on"), "--quiet", "--viewer-save", str(rrd)]) == 0
+    return d / "on", rrd
+
+
+def _chunks(rrd: Path):
+    rr = _rerun()
+    reader = getattr(getattr(rr, "chunk", None), "RrdReader", None)
+    if reader is None:
+        pytest.skip(f"rerun {rr.__version__} has no rerun.chunk.RrdReader to read a recording back")
+    return list(reader(rrd).stream())
+
+
+# --- off: no import, no cost --------------------------------------------------------------------
+def test_a_run_without_the_viewer_imports_no_rerun(off_run):
+    out, line = off_run
+    assert line == "NO-RERUN 0"
+    assert (out / "trajectory.txt").is_file()
+
+
+# --- on: the same outputs, and a recording with the expected content ----------------------------
+def test_viewer_save_writes_the_same_trajectory_and_keyframes(off_run, on_run):
+    off, on = off_run[0], on_run[0]
+    for name in ("trajectory.txt", "keyframes.txt"):
+        assert (on / name).read_bytes() == (off / name).read_bytes(), name
+    assert len((on / "keyframes.txt").read_text().splitlines()) >= 3  # 2+ keyframes, a header
+
+
+def test_viewer_save_writes_a_recording_with_every_entity(on_run):
+    out, rrd = on_run
+    assert rrd.stat().st_size > 100_000           # 16 frames, images and depth: megabytes
+    assert not list(rrd.parent.glob(f".{rrd.name}.*"))  # the temporary name is gone
+    rows: dict[str, int] = {}
+    frames: dict[str, set] = {}
+    for ch in _chunks(rrd):
+        rows[ch.entity_path] = rows.get(ch.entity_path, 0) + ch.num_rows
+        if "frame" in ch.timeline_names:
+            frames.setdefault(ch.entity_path, set()).update(
+                ch.to_record_batch().column("frame").to_pylist())
+    for path in ("/world/camera/image", "/world/camera", "/world/trajectory", "/keyframe/idepth",
+                 "/keyframe/image", "/plots/track_ms"):
+        assert frames.get(path) == set(range(FRAMES)), path
+    kf_ids = [int(line.split()[0]) for line in (out / "keyframes.txt").read_text().splitlines()
+              if not line.startswith("#")]
+    for k in kf_ids:
+        for part in ("", "/points", "/frustum"):
+            assert rows.get(f"/world/keyframes/{k}{part}", 0) >= 1, (k, part)
+    # the back end moved a keyframe after it was first shown: its transform was logged again
+    assert max(rows[f"/world/keyframes/{k}"] for k in kf_ids) >= 2
+    assert "/world/graph/constraints" in rows
+    import json
+    v = json.loads((out / "stats.json").read_text())["run"]["viewer"]
+    assert v["frames_logged"] == FRAMES and v["ms_total"] > 0
+
+
+def test_recorded_points_in_world_coordinates_are_map_ply(on_run):
+    out, rrd = on_run
+    points, transforms = {}, {}
+    for ch in _chunks(rrd):
+        parts = ch.entity_path.strip("/").split("/")
+        if parts[:2] != ["world", "keyframes"]:
+            continue
+        rb = ch.to_record_batch()
+        k = int(parts[2])
+        if len(parts) == 4 and parts[3] == "points":
+            points[k] = np.array(rb.column("Points3D:positions").to_pylist()[-1],
+                                 np.float64).reshape(-1, 3)
+        elif len(parts) == 3:
+            for f, t, m in zip(rb.column("frame").to_pylist(),
+                               rb.column("Transform3D:translation").to_pylist(),
+                               rb.column("Transform3D:mat3x3").to_pylist()):
+                if k not in transforms or f >= transforms[k][0]:
+                    transforms[k] = (f, np.array(t[0]), np.array(m[0]).reshape(3, 3).T)
+    world = np.concatenate([points[k] @ transforms[k][2].T + transforms[k][1]
+                            for k in sorted(points)])
+    data = (out / "map.ply").read_bytes()
+    head, body = data.split(b"end_header\n", 1)
+    ply = np.frombuffer(body, np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("c", "u1", 3)]))
+    ref = np.stack([ply["x"], ply["y"], ply["z"]], axis=1).astype(np.float64)
+    assert len(ref) >= 20 and world.shape == ref.shape  # 47 points at 320x240, 16 frames
+    assert np.allclose(world, ref, rtol=1e-5, atol=1e-5 * np.abs(ref).max())
+
+
+def test_realtime_mode_feeds_the_viewer_too(seq, tmp_path):
+    _rerun()
+    rrd = tmp_path / "rt.rrd"
+    assert main(["run", str(seq), "--out", str(tmp_path / "rt"), "--quiet", "--realtime",
+                 "--max-frames", "8", "--viewer-save", str(rrd)]) == 0
+    seen = {ch.entity_path for ch in _chunks(rrd)}
+    assert {"/world/camera/image", "/world/trajectory", "/world/keyframes/0/points"} <= seen
+
+
+def test_a_failing_run_leaves_no_recording(seq, tmp_path, monkeypatch, capfd):
+    _rerun()
+    import lsdflow.outputs
+    from lsdflow.errors import InputError
+
+    def fail(*a, **k):
+        raise InputError("simulated failure while writing the outputs")
+
+    monkeypatch.setattr(lsdflow.outputs, "write_outputs", fail)
+    rrd = tmp_path / "rec" / "x.rrd"
+    rrd.parent.mkdir()
+    assert main(["run", str(seq), "--out", str(tmp_path / "o"), "--quiet", "--max-frames", "3",
+                 "--viewer-save", str(rrd)]) == 2
+    assert list(rrd.parent.iterdir()) == []
+    assert "simulated failure" in capfd.readouterr().err
+
+
+# --- bad input ------------------------------------------------------------------------------------
+@pytest.mark.parametrize("flag", ["--viewer", "--viewer-save"])
+def test_missing_rerun_is_one_line_before_any_work(flag, tmp_path, monkeypatch, capfd):
+    for name in [m for m in sys.modules if m == "rerun" or m.startswith("rerun.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "rerun", None)   # import rerun -> ImportError
+    args = [flag] if flag == "--viewer" else [flag, str(tmp_path / "x.rrd")]
+    # a sequence that does not exist: the viewer's error comes first, before any work
+    rc = main(["run", str(tmp_path / "no-such-sequence"), "--out", str(tmp_path / "o")] + args)
+    err = capfd.readouterr().err.strip()
+    assert rc == 2
+    assert err == INSTALL_LINE.replace("--viewer", flag, 1)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("where, needle", [("folder", "is a folder"), ("in-out", "inside --out"),
+                                           ("", "is empty")])
+def test_bad_viewer_save_path_is_one_line(where, needle, seq, tmp_path, capfd):
+    _rerun()
+    out = tmp_path / "o"
+    target = {"folder": str(tmp_path), "in-out": str(out / "r.rrd"), "": ""}[where]
+    rc = main(["run", str(seq), "--out", str(out), "--viewer-save", target])
+    err = capfd.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("lsdflow: error: --viewer-save")
+    assert needle in err[0]
+    assert not out.exists()
+
+
+def test_viewer_and_viewer_save_exclude_each_other(seq, tmp_path, capfd):
+    try:  # argparse's refusal: exit 2 (SystemExit, or main's one-line error)
+        rc = main(["run", str(seq), "--out", str(tmp_path / "o"), "--viewer", "--viewer-save",
+                   str(tmp_path / "x.rrd")])
+    except SystemExit as e:
+        rc = e.code
+    assert rc == 2
+    assert "not allowed with" in capfd.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+# --- what is logged, without rerun ----------------------------------------------------------------
+class _Cam:
+    width, height, fx, fy, cx, cy = 40, 30, 35.0, 36.0, 19.5, 14.5
+
+
+class _Kf:
+    def __init__(self, pose, rng):
+        self.pose = pose
+        y, x = np.mgrid[0:30, 0:40]
+        self.idepth = (0.6 + 0.004 * x + 0.003 * y + rng.normal(0, 1e-4, (30, 40))).astype(
+            np.float32)   # smooth: the 3x3 support test passes except near the holes
+        self.idepth[rng.random((30, 40)) < 0.1] = np.nan
+        self.var = np.full((30, 40), 1e-5, np.float32)
+        self.image = rng.uniform(0, 255, (30, 40)).astype(np.float32)
+
+
+def test_keyframe_cloud_placed_by_its_transform_is_the_map_ply_point_set():
+    rng = np.random.default_rng(3)
+    pose = Sim3(SE3.exp([0.0, 0.0, 0.0, 0.3, -0.2, 0.5]).R, [0.4, -1.0, 2.0], 2.5)
+    kf = _Kf(pose, rng)
+    local, grey = keyframe_cloud(kf, _Cam())
+    world, grey_ref = keyframe_points(kf.idepth, kf.var, kf.image, _Cam(), pose)
+    assert len(world) > 300   # 432 of the 1064 pixels off the border
+    assert np.array_equal(grey, grey_ref)
+    assert np.allclose(local.astype(np.float64) @ pose.R.T + pose.t, world, atol=1e-5)
+
+
+def test_idepth_image_marks_no_estimate_with_zero():
+    class Ref:
+        idepth0_host = np.array([[0.5, 2.0], [-1.0, 0.7]], np.float32)
+        var0_host = np.array([[1e-3, -1.0], [-1.0, 0.0]], np.float32)
+
+    img = idepth_image(Ref())
+    assert img.dtype == np.float32
+    assert img.tolist() == [[0.5, 0.0], [0.0, 0.0]]
+
+
+def test_constraint_segments_without_a_back_end_are_empty():
+    class System:
+        backend = None
+
+    assert constraint_segments(System()).shape == (0, 2, 3)
