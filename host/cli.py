@@ -50,10 +50,22 @@ def _add_sequence_args(p: argparse.ArgumentParser) -> None:
                         "with the camera adjusted")
 
 
+class UsageError(InputError):
+    """A command line argparse refuses (unknown option, a value of the wrong type)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse whose errors are one line (main prints ``lsdflow: error: ...``, exit 2) instead
+    of the usage text and a second line; the sub-command parsers are of this class too."""
+
+    def error(self, message: str):
+        raise UsageError(f"{message} (see {self.prog} --help)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
-    ap = argparse.ArgumentParser(prog="lsdflow", description=(
+    ap = _Parser(prog="lsdflow", description=(
         "Semi-dense direct monocular SLAM (LSD-SLAM family) as OpenCL dataflow kernels."))
     ap.add_argument("--version", action="version", version=f"lsdflow {__version__}")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -346,12 +358,16 @@ def cmd_demo(args) -> int:
 
 def cmd_synth(args) -> int:
     from .progress import Progress
-    from .synth import render_sequence
+    from .synth import CLI_FLAGS, check_output_folder, check_render_options, render_sequence
 
     try:
         w, h = (int(v) for v in args.size.lower().split("x"))
     except ValueError:
         raise InputError(f"--size expects WxH, e.g. 640x480, got {args.size!r}") from None
+    check_render_options(frames=args.frames, motion=args.motion, seed=args.seed, width=w, height=h,
+                         noise_sigma=args.noise, exposure_jitter=args.exposure_jitter,
+                         blur=args.blur, names=CLI_FLAGS)
+    check_output_folder(args.outdir, args.overwrite, name="the output folder")
     bar = Progress(args.frames, "rendering")
     path = render_sequence(args.outdir, frames=args.frames, motion=args.motion, seed=args.seed,
                            width=w, height=h, noise_sigma=args.noise,
@@ -489,7 +505,11 @@ def _one_line(message: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except UsageError as exc:
+        print(f"lsdflow: error: {_one_line(str(exc))}", file=sys.stderr)
+        return 2
     handlers = {"run": lambda a: print_run_summary(cmd_run(a), a.out), "demo": cmd_demo, "synth": cmd_synth,
                 "bench": cmd_bench, "devices": cmd_devices, "params": cmd_params,
                 "model": cmd_model, "tune": _tune, "eval": _eval}

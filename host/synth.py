@@ -754,10 +754,98 @@ def _readme(seed: int, motion: str, frames: int, fps: float, camera: Any, noise_
     )
 
 
-def _check_size(width: int, height: int) -> None:
+#: Limits of :func:`render_sequence`'s options (checked by :func:`check_render_options`): up to
+#: an hour of frames at 30 fps, a side of up to 4096 pixels (a 4096x4096 frame's render arrays
+#: take about 1 GiB), noise up to the whole grey range, gains up to about exp(+-3) (a larger
+#: jitter saturates every frame), up to 64 renders per blurred frame.
+MAX_FRAMES = 100_000
+MIN_SIDE, MAX_SIDE = 16, 4096
+MAX_NOISE_SIGMA = 255.0
+MAX_EXPOSURE_JITTER = 1.0
+MAX_BLUR = 64
+
+#: The ``lsdflow synth`` option of each :func:`render_sequence` parameter, for error messages.
+CLI_FLAGS = {"frames": "--frames", "motion": "--motion", "seed": "--seed",
+             "width": "--size width", "height": "--size height", "noise_sigma": "--noise",
+             "fps": "fps", "exposure_jitter": "--exposure-jitter", "blur": "--blur",
+             "outdir": "the output folder"}
+
+
+def _is_int(value: Any) -> bool:
+    """An integer (also a float or NumPy scalar that equals one), never a bool."""
+    if isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(value) and int(value) == value
+    except (TypeError, ValueError, OverflowError):
+        return False
+
+
+def _is_number(value: Any) -> bool:
+    """A finite real number, never a bool."""
+    if isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(value)
+    except (TypeError, ValueError, OverflowError):
+        return False
+
+
+def check_render_options(frames: Any = 30, motion: Any = "xyz", seed: Any = 0, width: Any = 640,
+                         height: Any = 480, noise_sigma: Any = 0.0, fps: Any = 30.0,
+                         exposure_jitter: Any = 0.0, blur: Any = 1,
+                         names: dict[str, str] | None = None) -> None:
+    """Refuse an option of :func:`render_sequence` outside its range with one InputError naming
+    it: by its Python name, or by ``names[name]`` (``lsdflow synth`` passes :data:`CLI_FLAGS`,
+    so that the message names the flag the user typed)."""
+    def fail(name: str, rule: str, value: Any) -> None:
+        raise InputError(f"{(names or {}).get(name, name)} must be {rule}, got {value!r}")
+
+    if motion not in MOTIONS:
+        raise InputError(f"unknown {(names or {}).get('motion', 'motion')} {motion!r}; valid "
+                         f"motions: {', '.join(MOTIONS)}")
+    if not (_is_int(frames) and 1 <= frames <= MAX_FRAMES):
+        fail("frames", f"an integer from 1 to {MAX_FRAMES}", frames)
+    if not (_is_int(seed) and seed >= 0):
+        fail("seed", "a non-negative integer", seed)
     for name, value in (("width", width), ("height", height)):
-        if int(value) != value or value < 16 or value % 16:
-            raise InputError(f"{name} must be a positive multiple of 16, got {value!r}")
+        if not (_is_int(value) and MIN_SIDE <= value <= MAX_SIDE and value % 16 == 0):
+            fail(name, f"a multiple of 16 from {MIN_SIDE} to {MAX_SIDE}", value)
+    if not (_is_number(noise_sigma) and 0 <= noise_sigma <= MAX_NOISE_SIGMA):
+        fail("noise_sigma", f"a number from 0 to {MAX_NOISE_SIGMA:g} (grey levels)", noise_sigma)
+    if not (_is_number(fps) and fps > 0):
+        fail("fps", "a finite number > 0", fps)
+    if not (_is_number(exposure_jitter) and 0 <= exposure_jitter <= MAX_EXPOSURE_JITTER):
+        fail("exposure_jitter", f"a number from 0 to {MAX_EXPOSURE_JITTER:g} (0 = off)",
+             exposure_jitter)
+    if not (_is_int(blur) and 1 <= blur <= MAX_BLUR):
+        fail("blur", f"an integer from 1 to {MAX_BLUR} (1 = no motion blur)", blur)
+
+
+def check_output_folder(outdir: str | os.PathLike, overwrite: bool = False,
+                        name: str = "outdir") -> Path:
+    """The folder :func:`render_sequence` may write: not empty text, not the current folder or
+    one above it (it is replaced as a whole), not a file, empty unless ``overwrite``."""
+    if str(outdir) == "":
+        raise InputError(f"{name} is empty; give the folder to render into")
+    path = Path(outdir)
+    try:
+        here, target = Path.cwd().resolve(), path.resolve()
+    except OSError as exc:
+        raise InputError(f"{name} {path}: {exc.strerror or exc}") from None
+    if target == here or target in here.parents:
+        raise InputError(f"{name} {path} is the current folder or one above it; the sequence "
+                         "replaces its folder as a whole, give a new one")
+    above = next((a for a in path.absolute().parents if a.exists()), None)
+    if above is not None and not above.is_dir():
+        raise InputError(f"{name} {path}: {above} is not a folder")
+    if path.exists():
+        if not path.is_dir():
+            raise InputError(f"{path} exists and is not a folder")
+        if any(path.iterdir()) and not overwrite:
+            raise InputError(f"{path} already exists and is not empty; remove it or choose "
+                             "another folder")
+    return path
 
 
 def render_sequence(outdir: str | os.PathLike, frames: int = 30, motion: str = "xyz", seed: int = 0,
@@ -773,28 +861,15 @@ def render_sequence(outdir: str | os.PathLike, frames: int = 30, motion: str = "
     seeded by (seed, frame index). ``exposure_jitter`` (per-frame affine brightness) and ``blur``
     (motion blur over N sub-frame renders) are described in the module docstring; 0 and 1 are off.
     """
-    _check_motion(motion)
-    if int(frames) != frames or frames < 1:
-        raise InputError(f"frames must be a positive integer, got {frames!r}")
-    _check_size(width, height)
-    if not noise_sigma >= 0:
-        raise InputError(f"noise_sigma must be >= 0, got {noise_sigma!r}")
-    if not fps > 0:
-        raise InputError(f"fps must be positive, got {fps!r}")
-    if not (exposure_jitter >= 0 and math.isfinite(exposure_jitter)):
-        raise InputError(f"exposure_jitter must be a finite number >= 0, got {exposure_jitter!r}")
-    if isinstance(blur, bool) or int(blur) != blur or blur < 1:
-        raise InputError(f"blur must be an integer >= 1 (1 = no motion blur), got {blur!r}")
-    frames, seed, blur = int(frames), int(seed), int(blur)
-    outdir = Path(outdir)
-    if outdir.exists():
-        if not outdir.is_dir():
-            raise InputError(f"{outdir} exists and is not a folder")
-        if any(outdir.iterdir()) and not overwrite:
-            raise InputError(f"{outdir} already exists and is not empty; remove it or choose another folder")
-
-    outdir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.", suffix=".tmp", dir=outdir.parent))
+    check_render_options(frames, motion, seed, width, height, noise_sigma, fps, exposure_jitter,
+                         blur)
+    frames, seed, blur, width, height = int(frames), int(seed), int(blur), int(width), int(height)
+    outdir = check_output_folder(outdir, overwrite)
+    try:
+        outdir.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.", suffix=".tmp", dir=outdir.parent))
+    except OSError as exc:
+        raise InputError(f"cannot write {outdir}: {exc.strerror or exc}") from None
     try:
         scene = _shared_scene(seed)
         camera = default_camera(width, height)

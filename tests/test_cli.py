@@ -269,7 +269,7 @@ def test_synth_writes_the_tum_layout(tmp_path, capfd):
 def test_synth_with_a_size_the_pyramid_cannot_divide(tmp_path, capfd):
     out = tmp_path / "syn"
     rc = main(["synth", str(out), "--frames", "3", "--size", "100x100"])
-    assert_clean_error(rc, capfd, out, "width must be a positive multiple of 16")
+    assert_clean_error(rc, capfd, out, "--size width must be a multiple of 16")
 
 
 def test_devices_lists_at_least_one_device(capfd):

@@ -445,12 +445,44 @@ def test_sequence_refuses_a_non_empty_folder_unless_overwriting(tmp_path: Path) 
     ({"height": 120}, "height"),
     ({"noise_sigma": -1.0}, "noise_sigma"),
     ({"fps": 0.0}, "fps"),
+    ({"frames": 100_001}, "frames must be an integer from 1 to 100000"),
+    ({"frames": True}, "frames"),
+    ({"seed": -1}, "seed must be a non-negative integer"),
+    ({"width": 8192}, "width must be a multiple of 16 from 16 to 4096"),
+    ({"noise_sigma": float("inf")}, "noise_sigma"),
+    ({"noise_sigma": "2"}, "noise_sigma"),
+    ({"fps": float("nan")}, "fps"),
+    ({"exposure_jitter": 1.5}, "exposure_jitter must be a number from 0 to 1"),
+    ({"exposure_jitter": float("nan")}, "exposure_jitter"),
+    ({"blur": 65}, "blur must be an integer from 1 to 64"),
+    ({"blur": 1.5}, "blur"),
 ])
 def test_render_sequence_rejects_bad_arguments(tmp_path: Path, kwargs: dict, message: str) -> None:
     args = {"frames": 1, "width": 160, "height": 128} | kwargs
     with pytest.raises(InputError, match=message):
         synth.render_sequence(tmp_path / "seq", **args)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_check_render_options_names_the_flag_it_is_given() -> None:
+    with pytest.raises(InputError, match=r"^--exposure-jitter must be .* got 7\.0$"):
+        synth.check_render_options(exposure_jitter=7.0, names=synth.CLI_FLAGS)
+    with pytest.raises(InputError, match=r"^exposure_jitter must be"):
+        synth.check_render_options(exposure_jitter=7.0)
+    synth.check_render_options()  # the defaults are valid
+    assert set(synth.CLI_FLAGS) >= {"frames", "motion", "seed", "width", "height", "noise_sigma",
+                                    "fps", "exposure_jitter", "blur"}
+
+
+@pytest.mark.parametrize("where", ["", ".", "..", "f", "f/below"])
+def test_render_sequence_refuses_the_current_folder_and_files(tmp_path: Path, monkeypatch,
+                                                              where: str) -> None:
+    (tmp_path / "cwd").mkdir()
+    (tmp_path / "cwd" / "f").write_text("a file\n")
+    monkeypatch.chdir(tmp_path / "cwd")
+    with pytest.raises(InputError, match="empty|current folder|not a folder"):
+        synth.render_sequence(where, frames=1, width=32, height=32, overwrite=True)
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["cwd", "f"]
 
 
 @pytest.mark.parametrize("motion,frames", [("spin", 3), ("xyz", 0), ("xyz", -2)])
@@ -559,14 +591,14 @@ def test_cli_synth_passes_the_effects_to_the_renderer(tmp_path: Path, capsys: py
     assert 0.97 * synth.FAST_ROTATE_RATE_DEG_S < rate < synth.FAST_ROTATE_RATE_DEG_S + 0.01
 
 
-@pytest.mark.parametrize("flag,value,field", [("--exposure-jitter", "-0.1", "exposure_jitter"),
-                                              ("--exposure-jitter", "nan", "exposure_jitter"),
-                                              ("--blur", "0", "blur"), ("--blur", "-3", "blur")])
+@pytest.mark.parametrize("flag,value", [("--exposure-jitter", "-0.1"), ("--exposure-jitter", "nan"),
+                                        ("--blur", "0"), ("--blur", "-3")])
 def test_cli_synth_rejects_bad_effect_values(tmp_path: Path, capsys: pytest.CaptureFixture, flag: str,
-                                             value: str, field: str) -> None:
+                                             value: str) -> None:
+    """The error names the flag, not the Python parameter (the whole list: tests/badinput)."""
     from lsdflow import cli
 
     assert cli.main(["synth", str(tmp_path / "seq"), "--frames", "2", "--size", "160x128", flag, value]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("lsdflow: error:") and field in err[0]
+    assert len(err) == 1 and err[0].startswith(f"lsdflow: error: {flag} must be")
     assert list(tmp_path.iterdir()) == []

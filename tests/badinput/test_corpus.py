@@ -359,3 +359,49 @@ def test_damaged_video_gives_one_line_and_no_decoder_noise(tmp_path, capfd, case
     line = assert_clean_error(run(bad, out), capfd, out, f"video {bad}")
     assert "cannot be opened" in line or "is damaged or truncated at frame" in line
     assert not out.exists()
+
+
+# ------------------------------------------------------------------- lsdflow synth, argparse ----
+SYNTH_BAD = [("--frames", v) for v in ("0", "-3", "2.5", "x", "100001")] + \
+    [("--seed", v) for v in ("-1", "x", "1.5")] + \
+    [("--noise", v) for v in ("-1", "nan", "inf", "x", "256")] + \
+    [("--size", v) for v in ("0x0", "100x128", "160x8192", "160", "160x128x3", "x", "-16x32")] + \
+    [("--exposure-jitter", v) for v in ("-0.1", "nan", "inf", "x", "1.5")] + \
+    [("--blur", v) for v in ("0", "-1", "1.5", "x", "65")] + \
+    [("--motion", "spin")]
+
+
+@pytest.mark.parametrize("flag,value", SYNTH_BAD, ids=[f"{f}={v}" for f, v in SYNTH_BAD])
+def test_synth_bad_value_names_the_flag(tmp_path, capfd, monkeypatch, flag, value):
+    monkeypatch.chdir(tmp_path)
+    rc = main(["synth", "seq", "--frames", "1", "--size", "32x32", flag, value])
+    assert_clean_error(rc, capfd, None, flag)
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["synth", "seq", "--blur"], "--blur"),
+    (["synth"], "outdir"),
+    (["run", "seq", "--out", "o", "--max-frames", "x"], "--max-frames"),
+    (["run", "seq"], "--out"),
+    (["bench", "--what", "tracking", "--repeats", "0"], "--repeats"),
+    (["bench", "--what", "everything"], "--what"),
+    (["eval", "seq", "--out", "o", "--bogus"], "unrecognized arguments: --bogus"),
+    (["tune", "--budget", "x"], "--budget"),
+    (["model", "--clock", "x"], "--clock"),
+    (["nonsense"], "nonsense"),
+    ([], "COMMAND"),
+])
+def test_argparse_errors_are_one_line(tmp_path, capfd, monkeypatch, argv, needle):
+    """argparse printed its usage text before its error line; now one line like every error."""
+    monkeypatch.chdir(tmp_path)
+    assert_clean_error(main(argv), capfd, None, needle, "--help")
+    assert os.listdir(tmp_path) == []
+
+
+def test_help_and_version_still_exit_0(capfd):
+    for argv in (["--help"], ["synth", "--help"], ["--version"]):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 0
+    assert "usage: lsdflow" in capfd.readouterr().out
