@@ -17,7 +17,7 @@ assert MAP_RECORD.itemsize == 24
 
 _UPDATE_FLOATS = ("fx fy cx cy fxi fyi cxi cyi r00 r01 r02 r10 r11 r12 r20 r21 r22 t0 t1 t2 "
                   "kr00 kr01 kr02 kr10 kr11 kr12 kr20 kr21 kr22 kt0 kt1 kt2 c0 c1 c2 "
-                  "tracking_residual ref_id frames_tracked frames_mapped").split()
+                  "tracking_residual ref_id frames_tracked frames_mapped aff_a aff_b").split()
 _UPDATE_INTS = ("width height observe fill regularize remove_occlusions use_tracking_flags "
                 "reactivated").split()
 MAP_UPDATE = np.dtype([(n, "f4") for n in _UPDATE_FLOATS] + [(n, "i4") for n in _UPDATE_INTS])

@@ -14,10 +14,13 @@ from .types import MAP_UPDATE
 def make_update(camera, T_kf_to_ref, *, tracking_residual: float = 0.0, ref_id: float = 1.0,
                 frames_tracked: int = 0, frames_mapped: int = 0, observe: bool = True,
                 fill: bool = True, regularize: bool = True, remove_occlusions: bool = False,
-                use_tracking_flags: bool = False, reactivated: bool = False) -> np.void:
+                use_tracking_flags: bool = False, reactivated: bool = False,
+                affine: tuple[float, float] = (1.0, 0.0)) -> np.void:
     """A map_update struct for ``camera`` (level 0) and the pose ``T_kf_to_ref``.
 
-    ``T_kf_to_ref`` is an SE3 (``.R``, ``.t``) or a 4x4 matrix.
+    ``T_kf_to_ref`` is an SE3 (``.R``, ``.t``) or a 4x4 matrix. ``affine``: the reference frame's
+    brightness (a, b) against the keyframe from tracking (docs/photometric.md); the epipolar
+    stage maps the keyframe samples through it before the SSD ((1, 0): LSD-SLAM's match).
     """
     if hasattr(T_kf_to_ref, "R"):
         R, t = np.asarray(T_kf_to_ref.R, np.float64), np.asarray(T_kf_to_ref.t, np.float64)
@@ -42,6 +45,7 @@ def make_update(camera, T_kf_to_ref, *, tracking_residual: float = 0.0, ref_id: 
     u["ref_id"] = ref_id
     u["frames_tracked"] = frames_tracked
     u["frames_mapped"] = frames_mapped
+    u["aff_a"], u["aff_b"] = affine
     u["width"], u["height"] = camera.width, camera.height
     u["observe"], u["fill"], u["regularize"] = int(observe), int(fill), int(regularize)
     u["remove_occlusions"] = int(remove_occlusions)

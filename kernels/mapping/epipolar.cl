@@ -22,6 +22,10 @@
  *   9. n: scan steps i = 0, 1, ... at pFar + (float)i * inc while inc has not passed pClose (step 0
  *      always); more than MAP_MAX_STEPS -> CODE_ARITH.
  *  10. grad_along = sum of the squared differences of the K samples / lambda^2.
+ *  Then (beyond LSD-SLAM) the job's K samples are mapped through the reference frame's brightness
+ *      against the keyframe, a K + b with (a, b) = (u.aff_a, u.aff_b) from tracking's affine
+ *      model (docs/photometric.md), so the SSD compares like with like; grad_along keeps the
+ *      keyframe's own samples. (1, 0) leaves K bit for bit (1 * x == x, x + 0 == x).
  * A pixel that passes everything gets code CODE_SCAN and one map_job {pFar, inc, K, n}.
  * Other actions get CODE_NONE. Lanes that do not scan carry zeros in every field computed here
  * (epx, epy, lambda, epl_length, sx, sy, grad_along).
@@ -316,11 +320,12 @@ static inline void map_epipolar_block(const map_checked c, const int row, const 
 
     VSTORE(VSEL((vint)0, n, scan), jobs->n);
     if (!VANY(scan)) return; /* no lane scans: only the lengths matter */
-    VSTORE(km2, jobs->k[0]);
-    VSTORE(km1, jobs->k[1]);
-    VSTORE(k0, jobs->k[2]);
-    VSTORE(kp1, jobs->k[3]);
-    VSTORE(kp2, jobs->k[4]);
+    /* the samples in the reference frame's brightness (u.aff_a, u.aff_b: 1, 0 leaves them) */
+    VSTORE(u.aff_a * km2 + u.aff_b, jobs->k[0]);
+    VSTORE(u.aff_a * km1 + u.aff_b, jobs->k[1]);
+    VSTORE(u.aff_a * k0 + u.aff_b, jobs->k[2]);
+    VSTORE(u.aff_a * kp1 + u.aff_b, jobs->k[3]);
+    VSTORE(u.aff_a * kp2 + u.aff_b, jobs->k[4]);
     VSTORE(pfx, jobs->px);
     VSTORE(pfy, jobs->py);
     VSTORE(incx, jobs->sx);

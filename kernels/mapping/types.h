@@ -41,6 +41,9 @@ typedef struct {
     float ref_id;                  /* the reference frame's id */
     float frames_tracked;          /* keyframe numFramesTrackedOnThis */
     float frames_mapped;           /* keyframe numMappedOnThis */
+    float aff_a, aff_b;            /* the reference frame's brightness against the keyframe,
+                                    * I_ref ~ aff_a I_kf + aff_b (tracking's affine model;
+                                    * 1, 0 without it): the stereo match maps K through it */
     int width, height;
     int observe;                   /* 1: stereo observation; 0: pass through to the filters */
     int fill;                      /* 1: fill holes */

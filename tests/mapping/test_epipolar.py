@@ -246,3 +246,50 @@ def test_epipolar_pure_sideways_motion_scans_rows(runtime, inputs, traces):
     assert set(jobs["n"][trace["cropped"]].tolist()) <= {32, 33}
     assert set(jobs["n"][trace["padded"]].tolist()) <= {5, 6}
     assert np.all(epl["epy"][scan] == 0) and np.all(epl["epx"][scan] == -1.0)
+
+
+# ------------------------------------------------------------------- brightness model ----
+def _with_affine(u: np.void, a: float, b: float) -> np.void:
+    u = u.copy()
+    u["aff_a"], u["aff_b"] = a, b
+    return u
+
+
+@pytest.mark.parametrize("name", ["realistic", "side"])
+@pytest.mark.parametrize("unroll, cu, fixed_point", [(8, 2, 1), (16, 1, 0)])
+def test_epipolar_with_a_brightness_model_matches_reference(runtime, inputs, name, unroll, cu,
+                                                            fixed_point):
+    """(a, b) != (1, 0): the job samples are a K + b, bit for bit as the reference; every other
+    field (codes, segments, grad_along) is the identity model's."""
+    checked, u, img = inputs[name]
+    ua = _with_affine(u, 1.1875, -7.3)
+    h, w = checked.shape
+    got_epl, got_jobs = run_epipolar(runtime, checked, ua, img, unroll, cu, fixed_point)
+    expected = reference_per_cu(checked, ua, img, cu, fixed_point)
+    plain = reference_per_cu(checked, u, img, cu, fixed_point)
+    a, b = np.float32(1.1875), np.float32(-7.3)
+    for c, ((r0, r1), (epl, jobs), (epl1, jobs1)) in enumerate(
+            zip(cu_rows(h, cu, DEPTH_OBSERVE), expected, plain)):
+        where = f"{name}: CU {c} rows [{r0}, {r1})"
+        assert_fields(got_epl[c], epl, f"{where} epl", pixel_namer(r0, w))
+        assert_fields(epl, epl1, f"{where} epl, model vs identity", pixel_namer(r0, w))
+        stream = np.concatenate([jobs, np.zeros(1, MAP_JOB)])
+        assert_fields(got_jobs[c], stream, f"{where} jobs", job_namer([]))
+        assert len(jobs) == len(jobs1) > 0
+        np.testing.assert_array_equal(jobs["k"], a * jobs1["k"] + b)
+        for f in ("px", "py", "sx", "sy", "n"):
+            np.testing.assert_array_equal(jobs[f], jobs1[f])
+
+
+def test_identity_brightness_model_leaves_the_samples_bit_for_bit(inputs):
+    """make_update's default (1, 0): the jobs' centre sample K_0 is the keyframe cache at the
+    pixel itself, untouched (as before the model existed); with (a, b) it is a K_0 + b."""
+    checked, u, img = inputs["realistic"]
+    assert (float(u["aff_a"]), float(u["aff_b"])) == (1.0, 0.0)
+    cache = np.ascontiguousarray(img, np.float32)
+    epl, jobs = ref.map_epipolar(checked, u, cache)
+    ys, xs = np.divmod(np.flatnonzero(epl["code"].reshape(-1) == CODE_SCAN), checked.shape[1])
+    assert len(jobs) == len(xs) > 100
+    np.testing.assert_array_equal(jobs["k"][:, 2], cache[ys, xs])
+    _, jobs_a = ref.map_epipolar(checked, _with_affine(u, 0.75, 12.5), cache)
+    np.testing.assert_array_equal(jobs_a["k"][:, 2], np.float32(0.75) * cache[ys, xs] + np.float32(12.5))

@@ -52,7 +52,7 @@ TRACE = np.dtype([("cause", "i4"), ("cropped", "?"), ("padded", "?"), ("slid", "
                   ("close_moved", "?")])
 
 _U_FLOATS = ("fx fy cx cy fxi fyi cxi cyi kr00 kr01 kr02 kr10 kr11 kr12 kr20 kr21 kr22 "
-             "kt0 kt1 kt2 c0 c1 c2").split()
+             "kt0 kt1 kt2 c0 c1 c2 aff_a aff_b").split()
 
 
 def interp_cache(cache: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -261,6 +261,7 @@ def _epipolar(c: np.ndarray, u: np.void, cache: np.ndarray, H: int, W: int):
     jobs = np.zeros(int(np.count_nonzero(scan)), MAP_JOB)
     jobs["px"], jobs["py"] = pfx[scan], pfy[scan]
     jobs["sx"], jobs["sy"] = incx[scan], incy[scan]
-    jobs["k"] = k[:, scan].T
+    # the samples in the reference frame's brightness, a K + b (1, 0: unchanged, bit for bit)
+    jobs["k"] = (p["aff_a"] * k[:, scan] + p["aff_b"]).T
     jobs["n"] = n[scan]
     return epl.reshape(H, W), jobs, trace.reshape(H, W)
