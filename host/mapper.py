@@ -20,8 +20,11 @@ deterministic.
   :class:`lsdflow.keyframes.Keyframe` and it goes to ``finished_queue`` (for the back end); a
   keyframe changed away from drops its tracking reference but keeps its device pyramid (the back
   end, relocalisation and re-activation track against old keyframes).
-* Re-activation (:meth:`MappedDepth.reactivate`, facts 8.6) loads an old keyframe's final inverse
-  depth back into the device map.
+* A finished keyframe keeps its re-activation data (facts 8.5 step 4, :class:`ReactivationData`
+  in ``MappedDepth.reactivation`` by keyframe id): the raw inverse depth, variance and validity
+  counter of every hypothesis, and which invalid pixels were blacklisted. Re-activation
+  (:meth:`MappedDepth.reactivate`, facts 8.6 setFromExistingKF) loads exactly that state back into
+  the device map (:func:`reactivated_records`), regularises it once and hands it to tracking.
 * ``threaded=True`` (real-time mode): a mapping thread with its own command queue
   (:meth:`MappedDepth._worker`); see :mod:`lsdflow.threads`.
 
@@ -43,8 +46,53 @@ from .errors import InputError
 from .keyframes import Keyframe
 from .lie import Sim3
 from .mapping.pipeline import MapUpdateResult
+from .mapping.types import MAP_RECORD
 from .pyramid import TrackingReference
 import pyopencl as cl
+
+
+#: facts 8.5: the re-activation variance of an invalid pixel, and of one that was blacklisted
+#: (blacklisted < -1, LSD-SLAM's MIN_BLACKLIST)
+REACT_INVALID_VAR, REACT_BLACKLISTED_VAR = -1.0, -2.0
+
+
+@dataclass(eq=False)
+class ReactivationData:
+    """What a finished keyframe keeps for re-activation (facts 8.5 step 4), per level-0 pixel
+    (h, w): the raw inverse depth and variance and the validity counter of its hypothesis; an
+    invalid pixel has variance -1 (:data:`REACT_INVALID_VAR`), or -2 if it was blacklisted."""
+
+    idepth: np.ndarray                #: float32, raw (not the smoothed value)
+    var: np.ndarray                   #: float32, raw; -1 / -2 where invalid
+    validity: np.ndarray              #: uint8 validity counter
+
+    @classmethod
+    def from_records(cls, records: np.ndarray) -> "ReactivationData":
+        """From the map's records (MAP_RECORD, as :meth:`DepthMap.host_records` reads them) after
+        finalisation."""
+        valid = records["valid"] != 0
+        invalid_var = np.where(records["blacklisted"] < -1, np.float32(REACT_BLACKLISTED_VAR),
+                               np.float32(REACT_INVALID_VAR))
+        return cls(np.where(valid, records["idepth"], np.float32(0)).astype(np.float32),
+                   np.where(valid, records["var"], invalid_var).astype(np.float32),
+                   np.where(valid, records["validity"], 0).astype(np.uint8))
+
+
+def reactivated_records(data: ReactivationData) -> np.ndarray:
+    """Facts 8.6 setFromExistingKF, the loading step: a pixel with variance > 0 becomes a valid
+    hypothesis with the stored raw inverse depth, variance and validity (blacklist 0, next stereo
+    frame 0, smoothed values -1 until the next regularisation); a stored -2 becomes an invalid
+    pixel with blacklisted -2, every other pixel is invalid with blacklisted 0."""
+    ok = data.var > 0
+    rec = np.zeros(data.var.shape, MAP_RECORD)
+    rec["valid"] = ok
+    rec["blacklisted"] = np.where(data.var == np.float32(REACT_BLACKLISTED_VAR), -2, 0)
+    rec["validity"] = np.where(ok, data.validity, 0)
+    rec["idepth"] = np.where(ok, data.idepth, np.float32(0))
+    rec["var"] = np.where(ok, data.var, np.float32(0))
+    rec["sidepth"] = np.where(ok, np.float32(-1), np.float32(0))
+    rec["svar"] = np.where(ok, np.float32(-1), np.float32(0))
+    return rec
 
 
 class MappingQueue:
@@ -106,6 +154,8 @@ class MappedDepth:
         self.keyframe: Keyframe | None = None
         self._frame_of_kf: TrackedFrame | None = None
         self.finished_queue: list[Keyframe] = []    #: finished keyframes for the back end
+        #: re-activation data of every finished keyframe, by id (facts 8.5; the latest finish)
+        self.reactivation: dict[int, ReactivationData] = {}
         self.next_id = lambda: 0 if self.keyframe is None else self.keyframe.id + 1
 
     # --- set-up -------------------------------------------------------------------------------
@@ -150,6 +200,7 @@ class MappedDepth:
         t0 = time.perf_counter()
         res = self.depth.finalize()
         kf.idepth, kf.var = self.depth.host_depth()
+        self.reactivation[kf.id] = ReactivationData.from_records(self.depth.host_records())
         kf.finished = True
         self.finished_queue.append(kf)
         self.map_records.append(MapRecord("finalize", kf.id, kf.frame_index,
@@ -294,11 +345,10 @@ class MappedDepth:
 
     def _reactivate(self, current: Keyframe, kf: Keyframe) -> None:
         """Re-activate the finished keyframe ``kf`` (facts 8.6 setFromExistingKF): ``current`` is
-        finalised; ``kf``'s final inverse depth is loaded back into the device map.
-
-        Deviation: LSD-SLAM reloads the full hypotheses (variance, validity, blacklist); here the
-        map is re-initialised from the stored inverse depth (the ground-truth-initialisation
-        variance of facts 8.7), which the next updates refine."""
+        finalised; ``kf``'s re-activation data (its full hypothesis state when it was finished:
+        raw inverse depth, variance, validity, blacklist) is loaded back into the device map
+        (:func:`reactivated_records`), regularised once (facts 8.2, no occlusion removal) and set
+        as the tracking depth; its per-activation counters restart at 0."""
         if current is not None and not current.finished:
             self._finish(current)
         if current is not None:
@@ -307,9 +357,15 @@ class MappedDepth:
         self.queue.frames.clear()
         t0 = time.perf_counter()
         self.keyframe = kf
-        ok = np.isfinite(kf.idepth) & (kf.idepth > 0) & np.isfinite(kf.var)
-        depth = np.where(ok, 1.0 / np.where(ok, kf.idepth, 1.0), 0.0).astype(np.float32)
-        self.depth.init_from_depth(kf, depth)
+        data = self.reactivation.get(kf.id)
+        if data is None:        # never finished by this mapper (no state kept): its final depth
+            ok = np.isfinite(kf.idepth) & (kf.idepth > 0) & np.isfinite(kf.var)
+            depth = np.where(ok, 1.0 / np.where(ok, kf.idepth, 1.0), 0.0).astype(np.float32)
+            self.depth.init_from_depth(kf, depth)
+        else:
+            self.depth.keyframe = kf
+            cl.enqueue_copy(self.rt.queue, self.depth.current, reactivated_records(data))
+            self.depth._filters(fill=False, regularize=True)
         kf.finished = False
         kf.frames_mapped = 0
         kf.frames_tracked = 0

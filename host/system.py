@@ -421,13 +421,25 @@ class SlamSystem:
         return out, guess
 
     def _relocalise(self, frame, pyramid):
-        """Facts 12: try known keyframes (neighbours of the current one first) until one tracks
-        well; returns (keyframe, reference, outcome) or None."""
+        """Facts 12: try known keyframes until one tracks well; returns (keyframe, reference,
+        outcome) or None.
+
+        The candidates of one frame: the current keyframe, then the graph keyframes nearest (in
+        graph distance) to the current keyframe, or to its parent while the current one is not
+        in the graph yet, and a rotating share of the rest (:data:`RELOCALIZE_TRIES_PER_FRAME`
+        in all). Each is tracked from the last pose and (facts 12: identity relative to the
+        keyframe) from the keyframe's own pose; a track is acceptable with trackingWasGood,
+        good / (good + bad) >= :data:`RELOCALIZE_GOOD_SHARE` (facts 12.4) and goodVal = usage *
+        good / (good + bad) > :data:`RELOCALIZATION_TH`. Of the acceptable ones, the one with
+        the highest goodVal wins (facts 12.3), the earlier in that order on a tie, so a camera
+        that comes back near an old keyframe resumes on that keyframe rather than on whichever
+        other keyframe it also tracks on."""
         refs = self._known_references()
-        order = [self._current.id] if self._current.id in refs else []
+        cur = self._current
+        order = [cur.id] if cur.id in refs else []
         if self.backend is not None:
-            order += [k for k in self.backend.neighbours_first(self._current.id)
-                      if k != self._current.id and k in refs]
+            anchor = cur.id if cur.id in self.backend.graph else cur.parent_id
+            order += [k for k in self.backend.neighbours_first(anchor) if k != cur.id and k in refs]
         last_world = self.store.world_pose(self.store.last_frame)
         # the nearest half of the tries every frame; the other half rotates through the rest, so
         # a long loss visits every keyframe (LSD-SLAM: one pass over all of them per frame)
@@ -437,16 +449,16 @@ class SlamSystem:
             c = self._reloc_cursor % len(rest)
             rest = rest[c:] + rest[:c]
             self._reloc_cursor += RELOCALIZE_TRIES_PER_FRAME - half
+        best, best_val = None, RELOCALIZATION_TH
         for k in near + rest[:RELOCALIZE_TRIES_PER_FRAME - half]:
             kf = self.store.keyframe(k)
-            # from the last pose, then (facts 12) from the keyframe's own pose
-            for guess in (last_world,) if kf is self._current else (last_world, kf.pose):
+            for guess in (last_world, kf.pose):
                 out, _ = self._track_on(kf, refs[k], pyramid, guess)
                 share = out.good_count / max(out.good_count + out.bad_count, 1)
-                if (not out.diverged and out.good and share >= RELOCALIZE_GOOD_SHARE
-                        and out.usage * share > RELOCALIZATION_TH):
-                    return kf, refs[k], out
-        return None
+                val = out.usage * share
+                if not out.diverged and out.good and share >= RELOCALIZE_GOOD_SHARE and val > best_val:
+                    best, best_val = (kf, refs[k], out), val
+        return best
 
     def _reposition_candidate(self, pyramid, frame_world: Sim3):
         """Facts 9.4 findRePositionCandidate (maxScore 1): an old keyframe near the latest frame
