@@ -50,8 +50,24 @@ class TrackedFrame:
     parent_id: int                    #: the keyframe it was tracked on
     tracking_flags: np.ndarray | None #: refPixelWasGood, (h/2, w/2) uint8, or None
     tracking_residual: float          #: initialTrackedResidual
-    depth_gt: np.ndarray | None = field(default=None, repr=False)
+    #: the sequence's depth (m), or a callable returning it (decoded only if the frame becomes a
+    #: keyframe: :meth:`ground_truth_depth`)
+    depth_gt: Any = field(default=None, repr=False)
     image: np.ndarray | None = field(default=None, repr=False)
+
+
+    def ground_truth_depth(self) -> np.ndarray | None:
+        """``depth_gt`` as an array (or None), decoding it now if it was handed over lazily."""
+        return self.depth_gt() if callable(self.depth_gt) else self.depth_gt
+
+
+def lazy_depth(frame) -> Any:
+    """An input frame's depth for a :class:`TrackedFrame`: the array when it is already decoded
+    (or the frame has none), else a callable that decodes it on demand (a monocular run decodes
+    the depth of its keyframes only, not on the tracking path)."""
+    if getattr(frame, "depth_loaded", True):
+        return frame.depth
+    return lambda: frame.depth
 
 
 def tracking_flags_grid(reference: TrackingReference, good: np.ndarray | None, level: int = 1) -> np.ndarray:

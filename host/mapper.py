@@ -41,7 +41,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .depthmap import DepthMap, TrackedFrame, UpdateObserver, tracking_flags_grid
+from .depthmap import DepthMap, TrackedFrame, UpdateObserver, lazy_depth, tracking_flags_grid
 from .errors import InputError
 from .keyframes import Keyframe
 from .lie import Sim3
@@ -241,7 +241,7 @@ class MappedDepth:
         tracked = TrackedFrame(frame.index, frame.timestamp, pyramid, est.frame_to_kf, kf.id,
                                tracking_flags_grid(getattr(est, "reference", None) or kf.reference,
                                                    est.good_flags), float(est.residual),
-                               depth_gt=frame.depth, image=np.asarray(frame.image, np.float32))
+                               depth_gt=lazy_depth(frame), image=np.asarray(frame.image, np.float32))
         if self.threaded:
             self._prepare(pyramid)
             self._command(("track", tracked, make_keyframe,
@@ -334,6 +334,8 @@ class MappedDepth:
     def _raise(self) -> None:
         if self._error is not None:
             err, self._error = self._error, None
+            if isinstance(err, InputError):     # bad input (a keyframe's unreadable depth
+                raise err                       # image): the one-line error, from any thread
             raise RuntimeError(f"the mapping thread failed: {err}") from err
 
     def reactivate(self, current: Keyframe, kf: Keyframe) -> None:
@@ -400,7 +402,7 @@ class MappedDepth:
             pose_new = kf.pose @ Sim3.from_se3(frame.frame_to_kf)
             self._last_id = max(self.next_id(), getattr(self, "_last_id", 0) + 1)
             new = Keyframe(self._last_id, frame.index, frame.timestamp, pose_new, frame.pyramid,
-                           image=frame.image, depth_gt=frame.depth_gt, parent_id=kf.id)
+                           image=frame.image, depth_gt=frame.ground_truth_depth(), parent_id=kf.id)
             scale, passes = self.depth.create_keyframe(new, frame.frame_to_kf, frame.tracking_flags,
                                                        normalize_scale=not self.metric)
             if scale != 1.0:

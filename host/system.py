@@ -556,9 +556,9 @@ class SlamSystem:
         self._sync_mapping()
         self._apply_backend_poses()
         t0 = time.perf_counter()
-        pyramid = FramePyramid(self.rt, frame.camera, fixed_point=self.depth_source.pyramid_fixed_point)
-        pyramid.load(frame.image)
-        self.rt.queue.finish()  # pyramid time is the pyramid's, not charged to tracking or mapping
+        # built ahead in the reader thread (lsdflow.threads), else here; finished either way: the
+        # pyramid time is the pyramid's, not charged to tracking or mapping
+        pyramid = FramePyramid.for_frame(self.rt, frame, self.depth_source.pyramid_fixed_point)
         pyr_ms = (time.perf_counter() - t0) * 1e3
         store = self.store
 

@@ -31,11 +31,20 @@ import numpy as np
 
 
 class FrameReader:
-    """Reads ``sequence[i]`` for i in ``indices`` in a thread, ``depth`` frames ahead."""
+    """Reads ``sequence[i]`` for i in ``indices`` in a thread, ``depth`` frames ahead.
 
-    def __init__(self, sequence, indices=None, depth: int = 8):
+    Decoding and undistorting (cv2, which releases the GIL) happen in this thread; so does the
+    depth image when ``with_depth`` (the dataset depth source tracks on it): otherwise a frame's
+    depth stays undecoded until something reads it (a monocular run: its keyframes, for the
+    depth error). ``prepare`` (a :class:`lsdflow.pyramid.PyramidAhead`) is called on each frame
+    here too: the device pyramid is built ahead."""
+
+    def __init__(self, sequence, indices=None, depth: int = 8, with_depth: bool = False,
+                 prepare=None):
         self.sequence = sequence
         self.indices = list(range(len(sequence)) if indices is None else indices)
+        self.with_depth = with_depth
+        self.prepare = prepare
         self._q: queue.Queue = queue.Queue(maxsize=depth)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="lsdflow-reader", daemon=True)
@@ -49,6 +58,10 @@ class FrameReader:
                     return
                 t0 = time.perf_counter()
                 f = self.sequence[i]
+                if self.with_depth:
+                    f.depth     # noqa: B018 (decoded here, not in the tracking thread)
+                if self.prepare is not None:
+                    self.prepare(f)
                 self.read_s += time.perf_counter() - t0
                 self._q.put(("frame", f))
         except BaseException as exc:        # re-raised in the consumer's thread
@@ -72,6 +85,25 @@ class FrameReader:
                 self._q.get(timeout=0.05)
             except queue.Empty:
                 pass
+
+
+def needs_depth(system) -> bool:
+    """Whether ``system`` tracks on the frames' depth images (the dataset depth source), so the
+    reader thread decodes them ahead; the mapping depth source needs only its keyframes'."""
+    return getattr(getattr(system, "depth_source", None), "name", None) == "dataset"
+
+
+def reader_for(system, sequence) -> FrameReader:
+    """The reader thread of a run of ``system``: frames decoded and undistorted ahead, their depth
+    too where the system tracks on it, and their device pyramids built ahead
+    (:class:`lsdflow.pyramid.PyramidAhead`; with the level-0 max-gradient in real-time mode)."""
+    prepare = None
+    source = getattr(system, "depth_source", None)
+    if hasattr(system, "rt") and source is not None:
+        from .pyramid import PyramidAhead
+        prepare = PyramidAhead(system.rt, source.pyramid_fixed_point,
+                               gradients=bool(getattr(source, "threaded", False)))
+    return FrameReader(sequence, with_depth=needs_depth(system), prepare=prepare)
 
 
 @dataclass
@@ -104,7 +136,7 @@ def run_lockstep(system, sequence, progress=None, observer=None) -> RunTiming:
     record)`` after each frame and ``on_close(system)`` after the last optimisation; it only
     reads."""
     timing = RunTiming("lockstep", frames=len(sequence))
-    reader = FrameReader(sequence)
+    reader = reader_for(system, sequence)
     t0 = time.perf_counter()
     try:
         for n, frame in enumerate(reader, 1):
@@ -132,7 +164,7 @@ def run_realtime(system, sequence, paced: bool = True, progress=None, observer=N
     frame's arrival to its pose. A frame taken more than half a frame period after its arrival is
     tracked but not mapped. ``observer``: as in :func:`run_lockstep` (in the tracking thread)."""
     timing = RunTiming("realtime" if paced else "realtime-unpaced", frames=len(sequence))
-    reader = FrameReader(sequence)
+    reader = reader_for(system, sequence)
     it = iter(reader)
     period = 1.0 / 30.0
     if paced and len(sequence) > 1:

@@ -16,7 +16,8 @@ Calibration, first found wins: an explicit calibration file (``calib``), a prese
 
 The constructor validates the lists, the first image and the calibration eagerly; frames are read
 lazily by ``__getitem__`` (grey via ``cv2.IMREAD_GRAYSCALE``, then undistorted; see
-:mod:`lsdflow.datasets.frame`).
+:mod:`lsdflow.datasets.frame`); a frame's depth image is decoded on the first read of its
+``depth`` (a monocular run decodes only its keyframes'), a missing one is an error at once.
 """
 from __future__ import annotations
 
@@ -157,13 +158,17 @@ class TumRgbdSequence(FrameSequence):
         depth_raw = None
         depth_path = self._depth[i]
         if depth_path is not None:
-            depth_raw = (read_image(depth_path, cv2.IMREAD_UNCHANGED)
-                         if depth_path.is_file() else None)
-            if depth_raw is None:
+            if not depth_path.is_file():    # a missing file is reported when the frame is read
                 raise InputError(f"depth image {depth_path} is missing or unreadable")
-            if depth_raw.dtype != np.uint16:
-                raise InputError(f"depth image {depth_path}: {depth_raw.dtype} pixels; TUM depth "
-                                 f"images are 16-bit PNGs (depth in metres x {self.depth_scale:g})")
+
+            def depth_raw(depth_path=depth_path):   # decoded on the first read of frame.depth
+                raw = read_image(depth_path, cv2.IMREAD_UNCHANGED)
+                if raw is None:
+                    raise InputError(f"depth image {depth_path} is missing or unreadable")
+                if raw.dtype != np.uint16:
+                    raise InputError(f"depth image {depth_path}: {raw.dtype} pixels; TUM depth "
+                                     f"images are 16-bit PNGs (depth in metres x {self.depth_scale:g})")
+                return raw
         return make_frame(
             i,
             float(self._stamps[i]),
