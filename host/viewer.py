@@ -12,9 +12,10 @@ It is an *observer*: :func:`lsdflow.threads.run_lockstep` / ``run_realtime`` cal
 observer is None and rerun is never imported (``tests/test_viewer.py`` checks both). The observer
 only reads the system (the keyframe store, the current keyframe's tracking reference, the finished
 keyframes' depth, the back end's graph): a run writes the same trajectory.txt and keyframes.txt
-with it as without it, byte for byte. Its own time per frame is in ``stats.json``
-(``run.viewer``); it runs in the tracking thread, after a frame's tracking, so it is not part of
-``track_ms`` but of the frame rate end to end.
+with it as without it, byte for byte. The hook, in the tracking thread after a frame's tracking,
+only hands a snapshot of what changed to the viewer's own logging thread, which converts and
+logs it (see :class:`RerunViewer`). Both times per frame are in ``stats.json`` (``run.viewer``:
+``hook_ms_*``, ``logging_ms_*``).
 
 Entities (rerun entity paths), on the timelines ``frame`` (the input frame index) and ``time``
 (the frame's timestamp: a date when it is one, seconds since the epoch after 1973 as in TUM and
@@ -32,17 +33,18 @@ EuRoC, else a duration in seconds):
   transform places them in world coordinates, exactly where ``map.ply`` has them;
 * ``world/graph/constraints``: the accepted constraint (loop-closure) edges of the pose graph,
   segments between keyframe positions;
-* ``keyframe/idepth``: the current keyframe's inverse depth as tracking uses it (DepthImage with
-  a colour map: rerun's DepthImage shows the value as "depth", here it is inverse depth in the
-  map's units, 1/m when metric), 0 (rerun: no data, not drawn) where there is no estimate; under
-  it ``keyframe/image``, the keyframe's grey image, so no-estimate pixels show the grey image as
-  in LSD-SLAM's depth window;
+* ``keyframe/idepth``: the current keyframe's inverse depth as tracking uses it, colour-mapped
+  as in LSD-SLAM's depth window (:func:`idepth_colour`: 'turbo' from far, blue, to near, red, on
+  0 to twice the keyframe's mean inverse depth) with the keyframe's grey image where there is no
+  estimate; logged whenever the map changed (every mapping update);
 * ``plots/track_ms``: the tracking time per frame (Scalars).
 """
 from __future__ import annotations
 
 import os
+import queue
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -103,11 +105,36 @@ def grey_u8(image: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(image), 0, 255).astype(np.uint8)
 
 
-def idepth_image(reference) -> np.ndarray:
-    """The level-0 inverse depth of a tracking reference, float32, 0 where there is no estimate
-    (variance not > 0), which rerun's DepthImage does not draw."""
-    d, v = reference.idepth0_host, reference.var0_host
-    return np.where(v > 0, d, 0.0).astype(np.float32)
+_TURBO: np.ndarray | None = None
+
+
+def _turbo() -> np.ndarray:
+    """matplotlib's 'turbo' colour map as a (256, 3) uint8 table (made once)."""
+    global _TURBO
+    if _TURBO is None:
+        from matplotlib import colormaps
+
+        _TURBO = np.rint(colormaps["turbo"](np.linspace(0.0, 1.0, 256))[:, :3] * 255).astype(np.uint8)
+    return _TURBO
+
+
+def idepth_colour(idepth: np.ndarray, var: np.ndarray, image: np.ndarray,
+                  hi: float) -> np.ndarray:
+    """The keyframe's inverse depth as LSD-SLAM's depth window shows it: (h, w, 3) uint8, the
+    'turbo' colour of ρ on [0, hi] (far blue, near red; clipped) where there is an estimate
+    (variance > 0), the keyframe's grey value where there is none."""
+    valid = var > 0
+    t = np.clip(np.where(valid, idepth, 0.0) / hi, 0.0, 1.0) if hi > 0 else np.zeros(idepth.shape)
+    rgb = _turbo()[np.rint(t * 255).astype(np.intp)]
+    rgb[~valid] = grey_u8(image)[~valid, None]
+    return rgb
+
+
+def idepth_range(reference) -> float:
+    """The top of the colour scale of a keyframe: twice its mean inverse depth (2 in monocular
+    mode, where the mean is normalised to 1; 2 × the mean in 1/m when metric)."""
+    m = float(getattr(reference, "mean_idepth", 1.0))
+    return 2.0 * m if np.isfinite(m) and m > 0 else 2.0
 
 
 def keyframe_cloud(kf, camera) -> tuple[np.ndarray, np.ndarray]:
@@ -131,9 +158,30 @@ def constraint_segments(system) -> np.ndarray:
 
 
 # --- the observer ----------------------------------------------------------------------------------
+class _Snapshot:
+    """What one frame's logging needs, taken in the tracking thread: immutable objects (Sim3
+    poses, arrays the system does not write again) and counts, no live system state."""
+
+    __slots__ = ("index", "timestamp", "image", "pose", "track_ms", "positions", "n_positions",
+                 "kf_image", "kf_reference", "keyframes", "segments")
+
+    def __init__(self, **kw):
+        for k in self.__slots__:
+            setattr(self, k, kw.get(k))
+
+
 class RerunViewer:
     """Streams a run to rerun (see the module docstring). ``save``: write a recording to this
-    path instead of spawning the viewer."""
+    path instead of spawning the viewer.
+
+    The hook (:meth:`on_frame`, in the tracking thread) only takes a :class:`_Snapshot` of what
+    changed (identity checks, a list append); a logging thread of its own converts and logs it
+    (images, inverse depth, point clouds: the costly part), so tracking does not wait for rerun.
+    If the logging thread falls ``QUEUE_FRAMES`` frames behind, a frame's image and camera are
+    skipped (counted: ``frames_skipped``); keyframes, their points and poses never are (the next
+    snapshot carries them)."""
+
+    QUEUE_FRAMES = 4
 
     def __init__(self, camera, *, save: str | os.PathLike | None = None, spawn: bool = False,
                  application_id: str = "lsdflow"):
@@ -157,17 +205,24 @@ class RerunViewer:
                                  "display use --viewer-save FILE.rrd") from None
         self._flushed = False
         self.frames = 0
-        self.ms: list[float] = []
+        self.frames_skipped = 0
+        self.hook_ms: list[float] = []           #: the tracking thread's time in the hook
+        self.log_ms: list[float] = []            #: the logging thread's time per snapshot
+        # tracking-thread state: what the snapshots have handed over so far
         self._positions: list[np.ndarray] = []
-        self._kf_pose: dict[int, Sim3] = {}      #: the pose each keyframe was last logged with
-        self._kf_depth: dict[int, int] = {}      #: id() of the idepth array whose points were logged
+        self._kf_pose: dict[int, Sim3] = {}      #: the pose each keyframe was last handed over with
+        self._kf_depth: dict[int, int] = {}      #: id() of the idepth array whose points were
         self._reference = None
         self._edges = -1
+        self._pending: list = []                 #: keyframe items of skipped snapshots
         self._static()
+        self._queue: queue.Queue = queue.Queue(maxsize=self.QUEUE_FRAMES)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="lsdflow-viewer", daemon=True)
+        self._thread.start()
 
     def _static(self) -> None:
-        rr, c = self.rr, self.camera
-        self.rec.log("world", rr.ViewCoordinates.RDF, static=True)
+        self.rec.log("world", self.rr.ViewCoordinates.RDF, static=True)
         self.rec.log("world/camera/image", self._pinhole(0.1), static=True)
 
     def _pinhole(self, plane: float):
@@ -180,103 +235,171 @@ class RerunViewer:
         return self.rr.Transform3D(translation=np.asarray(pose.t, np.float64),
                                    mat3x3=np.asarray(pose.R, np.float64))
 
-    def _set_time(self, index: int, timestamp: float) -> None:
-        self.rec.set_time("frame", sequence=int(index))
-        if timestamp > EPOCH_MIN_S:
-            self.rec.set_time("time", timestamp=float(timestamp))
-        else:
-            self.rec.set_time("time", duration=float(timestamp))
-
-    # --- the hook ----------------------------------------------------------------------------
+    # --- the hook (tracking thread) ----------------------------------------------------------
     def on_frame(self, system, frame, record) -> None:
         """After ``system.process(frame)`` returned ``record``."""
         t0 = time.perf_counter()
-        rr, log = self.rr, self.rec.log
-        self._set_time(frame.index, frame.timestamp)
+        self._raise()
         store = system.store
-        moved = self._log_keyframes(system)
+        keyframes, moved, segments = self._keyframe_changes(system)
         pose = store.world_pose(store.last_frame)
         if moved:   # the back end moved keyframes: every frame moved with its parent
             self._positions = [store.world_pose(fp).t for fp in store.frames]
         else:
             self._positions.append(pose.t)
-        log("world/camera", self._transform(pose))
-        log("world/camera/image", rr.Image(grey_u8(frame.image)))
-        log("world/trajectory", rr.LineStrips3D([np.asarray(self._positions, np.float32)]))
-        log("plots/track_ms", rr.Scalars(float(record.track_ms)))
         kf = system.keyframe
         ref = getattr(kf, "reference", None) if kf is not None else None
-        if ref is not None and ref is not self._reference:   # a new map state since the last frame
+        new_ref = ref is not None and ref is not self._reference
+        if new_ref:
             self._reference = ref
-            log("keyframe/image", rr.Image(grey_u8(kf.image), draw_order=0.0))
-            log("keyframe/idepth", rr.DepthImage(idepth_image(ref), meter=1.0,
-                                                 colormap="turbo", draw_order=1.0))
+        snap = _Snapshot(index=frame.index, timestamp=frame.timestamp, image=frame.image,
+                         pose=pose, track_ms=float(record.track_ms), positions=self._positions,
+                         n_positions=len(self._positions),
+                         kf_image=kf.image if new_ref else None,
+                         kf_reference=ref if new_ref else None,
+                         keyframes=self._pending + keyframes, segments=segments)
+        try:
+            self._queue.put_nowait(snap)
+            self._pending = []
+        except queue.Full:      # the logging thread is behind: this frame's image is skipped
+            self.frames_skipped += 1
+            self._pending = snap.keyframes
+            if new_ref:
+                self._reference = None      # hand the keyframe's depth over with the next frame
         self.frames += 1
-        self.ms.append((time.perf_counter() - t0) * 1e3)
+        self.hook_ms.append((time.perf_counter() - t0) * 1e3)
 
     def on_close(self, system) -> None:
         """After ``system.close()``: the last keyframe's points and the final optimised poses."""
         t0 = time.perf_counter()
-        if self.frames:
-            if self._log_keyframes(system):
-                store = system.store
-                self._positions = [store.world_pose(fp).t for fp in store.frames]
-                self.rec.log("world/trajectory",
-                             self.rr.LineStrips3D([np.asarray(self._positions, np.float32)]))
-        self.ms.append((time.perf_counter() - t0) * 1e3)
+        self._raise()
+        keyframes, moved, segments = self._keyframe_changes(system)
+        store = system.store
+        if moved:
+            self._positions = [store.world_pose(fp).t for fp in store.frames]
+        last = store.last_frame
+        snap = _Snapshot(index=last.index if last is not None else 0,
+                         timestamp=last.timestamp if last is not None else 0.0,
+                         positions=self._positions,
+                         n_positions=len(self._positions), keyframes=self._pending + keyframes,
+                         segments=segments)
+        self._pending = []
+        self._queue.put(snap)   # the end: wait for room, nothing is skipped
+        self.hook_ms.append((time.perf_counter() - t0) * 1e3)
 
-    def _log_keyframes(self, system) -> bool:
-        """Log finished keyframes' points (new or with new depth), every keyframe pose that changed
-        and the graph's constraint edges when they changed; True if a logged keyframe moved."""
-        rr, log = self.rr, self.rec.log
-        moved = False
+    def _keyframe_changes(self, system):
+        """(finished keyframes whose pose or depth changed since handed over, as (id, pose,
+        idepth, var, image, new_depth) items; whether a keyframe handed over before moved; the
+        constraint segments if the graph or a pose changed, else None)."""
+        items, moved = [], False
         for kf in system.store:
             if not kf.finished or kf.idepth is None:
                 continue
-            path = f"world/keyframes/{kf.id}"
-            if self._kf_pose.get(kf.id) is not kf.pose:
-                moved |= kf.id in self._kf_pose
+            new_pose = self._kf_pose.get(kf.id) is not kf.pose
+            new_depth = self._kf_depth.get(kf.id) != id(kf.idepth)
+            if new_pose or new_depth:
+                moved |= new_pose and kf.id in self._kf_pose
                 self._kf_pose[kf.id] = kf.pose
-                log(path, self._transform(kf.pose))
-            if self._kf_depth.get(kf.id) != id(kf.idepth):
                 self._kf_depth[kf.id] = id(kf.idepth)
-                pts, grey = keyframe_cloud(kf, self.camera)
-                log(path + "/points", rr.Points3D(pts, colors=np.repeat(grey[:, None], 3, axis=1),
-                                                  radii=rr.Radius.ui_points(1.5)))
-                log(path + "/frustum", self._pinhole(0.05 * kf.pose.s))
+                items.append((kf.id, kf.pose, kf.idepth, kf.var, kf.image, new_depth))
+        segments = None
         backend = getattr(system, "backend", None)
         if backend is not None:
             n = len(backend.graph.edges())
             if n != self._edges or moved:
                 self._edges = n
-                seg = constraint_segments(system)
-                log("world/graph/constraints", rr.LineStrips3D(seg.astype(np.float32),
-                                                               colors=[[255, 160, 0]]))
-        return moved
+                segments = constraint_segments(system)
+        return items, moved, segments
+
+    # --- the logging thread --------------------------------------------------------------------
+    def _run(self) -> None:
+        while True:
+            snap = self._queue.get()
+            try:
+                if snap is None:
+                    return
+                if self._error is None:
+                    t0 = time.perf_counter()
+                    self._log(snap)
+                    self.log_ms.append((time.perf_counter() - t0) * 1e3)
+            except BaseException as exc:        # surfaced in the tracking thread
+                self._error = exc
+            finally:
+                self._queue.task_done()
+
+    def _log(self, snap: _Snapshot) -> None:
+        rr, log = self.rr, self.rec.log
+        self.rec.set_time("frame", sequence=int(snap.index))
+        if snap.timestamp > EPOCH_MIN_S:
+            self.rec.set_time("time", timestamp=float(snap.timestamp))
+        else:
+            self.rec.set_time("time", duration=float(snap.timestamp))
+        for kf_id, pose, idepth, var, image, new_depth in snap.keyframes:
+            path = f"world/keyframes/{kf_id}"
+            log(path, self._transform(pose))
+            if new_depth:
+                kf = _KeyframeData(pose, idepth, var, image)
+                pts, grey = keyframe_cloud(kf, self.camera)
+                log(path + "/points", rr.Points3D(pts, colors=np.repeat(grey[:, None], 3, axis=1),
+                                                  radii=rr.Radius.ui_points(1.5)))
+                log(path + "/frustum", self._pinhole(0.05 * pose.s))
+        if snap.segments is not None:
+            log("world/graph/constraints", rr.LineStrips3D(snap.segments.astype(np.float32),
+                                                           colors=[[255, 160, 0]]))
+        if snap.positions is not None:
+            strip = np.asarray(snap.positions[:snap.n_positions], np.float32)
+            log("world/trajectory", rr.LineStrips3D([strip]))
+        if snap.image is not None:
+            log("world/camera", self._transform(snap.pose))
+            log("world/camera/image", rr.Image(grey_u8(snap.image)))
+            log("plots/track_ms", rr.Scalars(snap.track_ms))
+        if snap.kf_reference is not None:
+            ref = snap.kf_reference
+            log("keyframe/idepth", rr.Image(idepth_colour(ref.idepth0_host, ref.var0_host,
+                                                          snap.kf_image, idepth_range(ref))))
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            err, self._error = self._error, None
+            raise RuntimeError(f"the viewer's logging thread failed: {err}") from err
 
     # --- the end ---------------------------------------------------------------------------------
     def summary(self) -> dict:
-        """The viewer's own time (``stats.json`` ``run.viewer``)."""
-        ms = np.asarray(self.ms, np.float64)
+        """The viewer's own time (``stats.json`` ``run.viewer``): in the tracking thread (the
+        hook) and in the logging thread, per frame."""
+        hook, logged = np.asarray(self.hook_ms, np.float64), np.asarray(self.log_ms, np.float64)
         out = {"mode": "save" if self.save is not None else "spawn",
                "file": str(self.save) if self.save is not None else None,
-               "frames_logged": self.frames, "ms_total": float(ms.sum())}
-        if ms.size:
-            out.update(ms_median=float(np.median(ms)), ms_max=float(ms.max()))
+               "frames": self.frames, "frames_skipped": self.frames_skipped,
+               "hook_ms_total": float(hook.sum()), "logging_ms_total": float(logged.sum())}
+        if hook.size:
+            out.update(hook_ms_median=float(np.median(hook)), hook_ms_max=float(hook.max()))
+        if logged.size:
+            out.update(logging_ms_median=float(np.median(logged)),
+                       logging_ms_max=float(logged.max()))
         return out
 
     def flush(self) -> None:
-        """Send everything logged and end the stream (a saved recording is complete, still under
-        its temporary name)."""
-        if not self._flushed:
-            self._flushed = True
-            self.rec.flush()
-            self.rec.disconnect()
+        """Wait for the logging thread, send everything logged and end the stream (a saved
+        recording is complete, still under its temporary name)."""
+        if self._flushed:
+            return
+        self._flushed = True
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+        self.rec.flush()
+        self.rec.disconnect()
+        self._raise()
 
     def close(self, ok: bool = True) -> None:
-        """End the stream; a saved recording is moved into place (``ok``) or removed."""
+        """End the stream; a saved recording is moved into place (``ok``) or removed (the run
+        failed: its error is the one that counts, not one of the logging thread)."""
         try:
             self.flush()
+        except Exception:
+            if ok:
+                raise
         finally:
             if self._tmp is not None:
                 if ok:
@@ -285,6 +408,13 @@ class RerunViewer:
                 else:
                     self._tmp.unlink(missing_ok=True)
                 self._tmp = None
+
+
+class _KeyframeData:
+    """The fields :func:`keyframe_cloud` reads, as handed over in a snapshot."""
+
+    def __init__(self, pose, idepth, var, image):
+        self.pose, self.idepth, self.var, self.image = pose, idepth, var, image
 
 
 def _umask() -> int:

@@ -27,7 +27,8 @@ from lsdflow.cli import main
 from lsdflow.lie import SE3, Sim3
 from lsdflow.pointcloud import keyframe_points
 from lsdflow.synth import render_sequence
-from lsdflow.viewer import constraint_segments, idepth_image, keyframe_cloud
+from lsdflow.viewer import (RerunViewer, constraint_segments, idepth_colour, idepth_range,
+                            keyframe_cloud)
 
 FRAMES = 16
 INSTALL_LINE = 'lsdflow: error: --viewer needs rerun: pip install "lsdflow[viewer]"'
@@ -64,7 +65,10 @@ def on_run(seq, tmp_path_factory):
     _rerun()
     d = tmp_path_factory.mktemp("viewer")
     rrd = d / "run.rrd"
-    assert main(["run", str(seq), "--out", str(d / "on"), "--quiet", "--viewer-save", str(rrd)]) == 0
+    with pytest.MonkeyPatch.context() as mp:    # no frame skipped however slow the machine
+        mp.setattr(RerunViewer, "QUEUE_FRAMES", 10 ** 6)
+        assert main(["run", str(seq), "--out", str(d / "on"), "--quiet", "--viewer-save",
+                     str(rrd)]) == 0
     return d / "on", rrd
 
 
@@ -103,7 +107,7 @@ def test_viewer_save_writes_a_recording_with_every_entity(on_run):
             frames.setdefault(ch.entity_path, set()).update(
                 ch.to_record_batch().column("frame").to_pylist())
     for path in ("/world/camera/image", "/world/camera", "/world/trajectory", "/keyframe/idepth",
-                 "/keyframe/image", "/plots/track_ms"):
+                 "/plots/track_ms"):
         assert frames.get(path) == set(range(FRAMES)), path
     kf_ids = [int(line.split()[0]) for line in (out / "keyframes.txt").read_text().splitlines()
               if not line.startswith("#")]
@@ -115,7 +119,8 @@ def test_viewer_save_writes_a_recording_with_every_entity(on_run):
     assert "/world/graph/constraints" in rows
     import json
     v = json.loads((out / "stats.json").read_text())["run"]["viewer"]
-    assert v["frames_logged"] == FRAMES and v["ms_total"] > 0
+    assert v["frames"] == FRAMES and v["frames_skipped"] == 0
+    assert v["hook_ms_total"] > 0 and v["logging_ms_total"] > 0
 
 
 def test_recorded_points_in_world_coordinates_are_map_ply(on_run):
@@ -153,6 +158,33 @@ def test_realtime_mode_feeds_the_viewer_too(seq, tmp_path):
                  "--max-frames", "8", "--viewer-save", str(rrd)]) == 0
     seen = {ch.entity_path for ch in _chunks(rrd)}
     assert {"/world/camera/image", "/world/trajectory", "/world/keyframes/0/points"} <= seen
+
+
+def test_a_logging_thread_behind_skips_frame_images_never_keyframes(seq, tmp_path, monkeypatch):
+    _rerun()
+    import time
+
+    log = RerunViewer._log
+
+    def slow_log(self, snap):
+        time.sleep(0.3)     # far slower than a frame: the queue of one fills
+        log(self, snap)
+
+    monkeypatch.setattr(RerunViewer, "QUEUE_FRAMES", 1)
+    monkeypatch.setattr(RerunViewer, "_log", slow_log)
+    rrd = tmp_path / "slow.rrd"
+    assert main(["run", str(seq), "--out", str(tmp_path / "o"), "--quiet", "--viewer-save",
+                 str(rrd)]) == 0
+    import json
+    v = json.loads((tmp_path / "o" / "stats.json").read_text())["run"]["viewer"]
+    assert v["frames"] == FRAMES and 0 < v["frames_skipped"] < FRAMES
+    rows: dict[str, int] = {}
+    for ch in _chunks(rrd):
+        rows[ch.entity_path] = rows.get(ch.entity_path, 0) + ch.num_rows
+    assert rows["/world/camera/image"] - 1 == FRAMES - v["frames_skipped"]  # +1: the pinhole
+    kf_ids = [int(line.split()[0]) for line in
+              (tmp_path / "o" / "keyframes.txt").read_text().splitlines() if line[0] != "#"]
+    assert len(kf_ids) >= 2 and all(rows.get(f"/world/keyframes/{k}/points") for k in kf_ids)
 
 
 def test_a_failing_run_leaves_no_recording(seq, tmp_path, monkeypatch, capfd):
@@ -238,14 +270,21 @@ def test_keyframe_cloud_placed_by_its_transform_is_the_map_ply_point_set():
     assert np.allclose(local.astype(np.float64) @ pose.R.T + pose.t, world, atol=1e-5)
 
 
-def test_idepth_image_marks_no_estimate_with_zero():
-    class Ref:
-        idepth0_host = np.array([[0.5, 2.0], [-1.0, 0.7]], np.float32)
-        var0_host = np.array([[1e-3, -1.0], [-1.0, 0.0]], np.float32)
+def test_idepth_colour_shows_the_grey_image_where_there_is_no_estimate():
+    idepth = np.array([[0.0, 0.5, 1.0, 2.0, 3.0, 9.0]], np.float32)
+    var = np.array([[1e-3, 1e-3, 1e-3, 1e-3, 1e-3, -1.0]], np.float32)
+    grey = np.array([[10, 20, 30, 40, 50, 77.4]], np.float32)
+    rgb = idepth_colour(idepth, var, grey, hi=2.0)
+    assert rgb.shape == (1, 6, 3) and rgb.dtype == np.uint8
+    assert rgb[0, 5].tolist() == [77, 77, 77]              # no estimate: the keyframe's grey
+    assert rgb[0, 3].tolist() == rgb[0, 4].tolist()        # clipped at the top of the scale
+    assert rgb[0, 0, 2] > rgb[0, 0, 0] and rgb[0, 3, 0] > rgb[0, 3, 2]  # far blue, near red
+    assert len({tuple(c) for c in rgb[0, :4]}) == 4        # distinct colours along the scale
 
-    img = idepth_image(Ref())
-    assert img.dtype == np.float32
-    assert img.tolist() == [[0.5, 0.0], [0.0, 0.0]]
+    class Ref:
+        mean_idepth = 0.25
+
+    assert idepth_range(Ref()) == 0.5
 
 
 def test_constraint_segments_without_a_back_end_are_empty():
