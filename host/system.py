@@ -39,6 +39,7 @@ every mode are written by :func:`lsdflow.outputs.write_outputs`.
 """
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any, Mapping
@@ -314,6 +315,120 @@ RELOCALIZE_GOOD_SHARE = 1.0 - 0.75 * (1.0 - C.MIN_GOODPERGOODBAD_PIXEL)
 REPOSITION_MAX_DISCREPANCY = 0.2
 
 
+def best_relocalisation(tracker: SE3Tracker, tracking: TrackingPipeline, pyramid: FramePyramid,
+                        candidates) -> tuple | None:
+    """Facts 12: track the frame ``pyramid`` on every candidate, a list of (keyframe, reference,
+    guesses) with the guesses keyframe -> frame (SE3), in order; a track is acceptable with
+    trackingWasGood, good / (good + bad) >= :data:`RELOCALIZE_GOOD_SHARE` (facts 12.4) and
+    goodVal = usage * good / (good + bad) > :data:`RELOCALIZATION_TH`; of the acceptable ones the
+    highest goodVal wins (facts 12.3), the earlier on a tie. Returns (keyframe, reference,
+    outcome) or None."""
+    best, best_val = None, RELOCALIZATION_TH
+    for kf, ref, guesses in candidates:
+        for T in guesses:
+            out = tracker.track(DeviceEvaluator(tracking, ref, pyramid), T)
+            share = out.good_count / max(out.good_count + out.bad_count, 1)
+            val = out.usage * share
+            if not out.diverged and out.good and share >= RELOCALIZE_GOOD_SHARE and val > best_val:
+                best, best_val = (kf, ref, out), val
+    return best
+
+
+class BackgroundRelocaliser:
+    """Real-time mode: the candidate search of relocalisation (facts 12) off the tracking path,
+    as LSD-SLAM's relocaliser threads: a thread with its own command queue (and tracking
+    pipeline) searches the candidates of one lost frame while the tracking thread keeps taking
+    frames (flagged lost, at once) until it reports. One search at a time: ``submit`` while one
+    runs is refused. Its answer is for the frame it searched; tracking resumes from that pose on
+    the frame it is taking then. Lock-step runs never use it (the search there is part of the
+    frame, deterministic)."""
+
+    def __init__(self, rt: Runtime, tracking_params: Mapping[str, Any] | None,
+                 tracker: SE3Tracker):
+        from .backend import fork_runtime
+        self.rt = fork_runtime(rt)
+        self.tracking = TrackingPipeline(self.rt, tracking_params)
+        self.tracker = SE3Tracker(tracker.s)
+        self._cv = threading.Condition()
+        self._job = None            #: (frame index, pyramid, candidates) waiting for the thread
+        self._busy = False
+        self._result = None         #: (frame index, found or None, ms) not yet taken
+        self._stop = False
+        self._error: BaseException | None = None
+        self._thread: threading.Thread | None = None
+
+    @property
+    def idle(self) -> bool:
+        with self._cv:
+            return self._job is None and not self._busy and self._result is None
+
+    def submit(self, frame_index: int, pyramid: FramePyramid, candidates) -> bool:
+        """Search ``candidates`` (see :func:`best_relocalisation`) for the frame; False when a
+        search is still running or its answer has not been taken. The pyramid must be complete
+        on the device (the caller's queue finished)."""
+        self._raise()
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="lsdflow-relocaliser",
+                                            daemon=True)
+            self._thread.start()
+        with self._cv:
+            if self._job is not None or self._busy or self._result is not None:
+                return False
+            self._job = (frame_index, pyramid, candidates)
+            self._cv.notify_all()
+            return True
+
+    def take(self):
+        """The answer of the last search, (frame index, (keyframe, reference, outcome) or None,
+        ms), once; None while it runs or when nothing was asked."""
+        self._raise()
+        with self._cv:
+            out, self._result = self._result, None
+        return out
+
+    def wait(self) -> None:
+        """Block until the search in flight (if any) has answered (tests)."""
+        with self._cv:
+            self._cv.wait_for(lambda: (self._job is None and not self._busy)
+                              or self._error is not None)
+        self._raise()
+
+    def close(self) -> None:
+        if self._thread is not None:
+            with self._cv:
+                self._stop = True
+                self._cv.notify_all()
+            self._thread.join()
+            self._thread = None
+        self._raise()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                self._cv.wait_for(lambda: self._job is not None or self._stop)
+                if self._stop:
+                    return
+                job, self._job, self._busy = self._job, None, True
+            try:
+                t0 = time.perf_counter()
+                found = best_relocalisation(self.tracker, self.tracking, job[1], job[2])
+                self.rt.queue.finish()
+                result = (job[0], found, (time.perf_counter() - t0) * 1e3)
+            except BaseException as exc:    # surfaced in the tracking thread
+                with self._cv:
+                    self._error, self._busy = exc, False
+                    self._cv.notify_all()
+                return
+            with self._cv:
+                self._result, self._busy = result, False
+                self._cv.notify_all()
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            err, self._error = self._error, None
+            raise RuntimeError(f"the relocaliser thread failed: {err}") from err
+
+
 class SlamSystem:
     """See the module docstring. ``process(frame)`` per input frame, then ``close()``.
 
@@ -343,6 +458,8 @@ class SlamSystem:
         self._keyframe_due = False
         self._tracking_lost = False
         self._reloc_cursor = 0
+        #: real-time mode: the candidate search in its own thread (None: part of the frame)
+        self.relocaliser: BackgroundRelocaliser | None = None
 
     # --- views --------------------------------------------------------------------------------
     @property
@@ -420,20 +537,12 @@ class SlamSystem:
         out = self.tracker.track(DeviceEvaluator(self.tracking, ref, pyramid), guess.inverse())
         return out, guess
 
-    def _relocalise(self, frame, pyramid):
-        """Facts 12: try known keyframes until one tracks well; returns (keyframe, reference,
-        outcome) or None.
-
-        The candidates of one frame: the current keyframe, then the graph keyframes nearest (in
-        graph distance) to the current keyframe, or to its parent while the current one is not
-        in the graph yet, and a rotating share of the rest (:data:`RELOCALIZE_TRIES_PER_FRAME`
-        in all). Each is tracked from the last pose and (facts 12: identity relative to the
-        keyframe) from the keyframe's own pose; a track is acceptable with trackingWasGood,
-        good / (good + bad) >= :data:`RELOCALIZE_GOOD_SHARE` (facts 12.4) and goodVal = usage *
-        good / (good + bad) > :data:`RELOCALIZATION_TH`. Of the acceptable ones, the one with
-        the highest goodVal wins (facts 12.3), the earlier in that order on a tie, so a camera
-        that comes back near an old keyframe resumes on that keyframe rather than on whichever
-        other keyframe it also tracks on."""
+    def _relocalisation_candidates(self) -> list:
+        """Facts 12: the candidates of one lost frame for :func:`best_relocalisation`: the current
+        keyframe, then the graph keyframes nearest (in graph distance) to the current keyframe,
+        or to its parent while the current one is not in the graph yet, and a rotating share of
+        the rest (:data:`RELOCALIZE_TRIES_PER_FRAME` in all). Each is tried from the last pose
+        and (facts 12: identity relative to the keyframe) from the keyframe's own pose."""
         refs = self._known_references()
         cur = self._current
         order = [cur.id] if cur.id in refs else []
@@ -449,16 +558,31 @@ class SlamSystem:
             c = self._reloc_cursor % len(rest)
             rest = rest[c:] + rest[:c]
             self._reloc_cursor += RELOCALIZE_TRIES_PER_FRAME - half
-        best, best_val = None, RELOCALIZATION_TH
+        out = []
         for k in near + rest[:RELOCALIZE_TRIES_PER_FRAME - half]:
             kf = self.store.keyframe(k)
-            for guess in (last_world, kf.pose):
-                out, _ = self._track_on(kf, refs[k], pyramid, guess)
-                share = out.good_count / max(out.good_count + out.bad_count, 1)
-                val = out.usage * share
-                if not out.diverged and out.good and share >= RELOCALIZE_GOOD_SHARE and val > best_val:
-                    best, best_val = (kf, refs[k], out), val
-        return best
+            guesses = [(kf.pose.inverse() @ w).to_se3().inverse() for w in (last_world, kf.pose)]
+            out.append((kf, refs[k], guesses))
+        return out
+
+    def _relocalise(self, frame, pyramid):
+        """Facts 12: try the known keyframes (:meth:`_relocalisation_candidates`) until one tracks
+        well; the best acceptable one (:func:`best_relocalisation`), so a camera that comes back
+        near an old keyframe resumes on that keyframe rather than on whichever other keyframe it
+        also tracks on. Returns (keyframe, reference, outcome, searched frame index) or None.
+
+        Real-time mode (:attr:`relocaliser`): the search runs in the background; this frame is
+        handed to it when it is free, and the answer, when there is one, is for the frame it
+        searched (an earlier one)."""
+        if self.relocaliser is None:
+            found = best_relocalisation(self.tracker, self.tracking, pyramid,
+                                        self._relocalisation_candidates())
+            return None if found is None else (*found, frame.index)
+        answer = self.relocaliser.take()
+        if answer is not None and answer[1] is not None:
+            return (*answer[1], answer[0])
+        self.relocaliser.submit(frame.index, pyramid, self._relocalisation_candidates())
+        return None
 
     def _reposition_candidate(self, pyramid, frame_world: Sim3):
         """Facts 9.4 findRePositionCandidate (maxScore 1): an old keyframe near the latest frame
@@ -580,8 +704,9 @@ class SlamSystem:
                 rec = FrameRecord(frame.index, frame.timestamp, kf.id, lost=True, track_ms=ms,
                                   pyramid_ms=pyr_ms, keypoints=kf.keypoints)
                 return self._lost(frame, pyramid, rec, last)
-            rkf, _, out = found
-            self.relocalisations.append({"frame": frame.index, "keyframe": rkf.id, "ms": ms})
+            rkf, _, out, searched = found
+            self.relocalisations.append({"frame": frame.index, "keyframe": rkf.id, "ms": ms,
+                                         "searched_frame": searched})
             self._reactivate(rkf, out.frame_to_keyframe)
             kf, relocalised = rkf, True
 
@@ -646,6 +771,8 @@ class SlamSystem:
     def close(self) -> None:
         """End of the sequence: the mapping depth source finalises its keyframe; the back end
         finishes its queue and its last optimisation, whose poses are applied."""
+        if self.relocaliser is not None:
+            self.relocaliser.close()
         self.depth_source.close()
         self._sync_mapping()
         self._feed_backend()
@@ -686,4 +813,6 @@ def build_system(rt: Runtime, camera, pose_source: str = "track", depth_source: 
                                  fix_scale=metric, min_index=0, threaded=threaded,
                                  tracking=None if threaded else system.tracking,
                                  tracking_params=tracking_params)
+    if threaded and pose_source == "track":
+        system.relocaliser = BackgroundRelocaliser(rt, tracking_params, system.tracker)
     return system

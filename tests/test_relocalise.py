@@ -88,7 +88,8 @@ def test_monocular_run_recovers_after_ten_white_frames(loop_path, tmp_path):
         "the white frames are lost, and only they"
     resumed = frames[WHITE_FROM + 10]
     assert resumed["relocalised"] and not resumed["lost"], "resumes on the first frame after them"
-    assert [r["frame"] for r in stats["relocalisations"]] == [WHITE_FROM + 10]
+    assert [(r["frame"], r["searched_frame"]) for r in stats["relocalisations"]] == \
+        [(WHITE_FROM + 10, WHITE_FROM + 10)], "lock-step: the search is part of the frame"
     traj = np.loadtxt(out / "trajectory.txt")
     assert len(traj) == FRAMES
     lost = np.array([f["lost"] for f in frames])
@@ -98,6 +99,25 @@ def test_monocular_run_recovers_after_ten_white_frames(loop_path, tmp_path):
     ok = ~lost
     ev = evaluate_trajectory(traj[ok, 0], traj[ok, 1:], traj[ok, 0], gt[ok], align="sim3")
     assert ev["ate_rmse"] < WHITE_TRACKED_ATE_MAX_M
+
+
+def test_realtime_relocalises_in_the_background(loop_path, tmp_path):
+    """Real-time mode: the candidate search runs in the relocaliser thread; the frame it searched
+    is flagged lost at once (tracking takes the next frames meanwhile), and tracking resumes on a
+    later frame from its answer. (Timing-dependent: how many frames that takes is not asserted.)"""
+    seq_path = with_white_frames(loop_path, tmp_path / "white", WHITE_FROM)
+    out = tmp_path / "out"
+    assert main(["run", str(seq_path), "--out", str(out), "--quiet", "--realtime"]) == 0
+    stats = json.loads((out / "stats.json").read_text())
+    frames = stats["frames"]
+    assert [f["index"] for f in frames] == list(range(FRAMES)), "one pose line per frame"
+    assert all(f["lost"] for f in frames[WHITE_FROM:WHITE_FROM + 10])
+    relocs = stats["relocalisations"]
+    assert relocs, "tracking resumed"
+    first = relocs[0]
+    assert WHITE_FROM + 10 <= first["searched_frame"] < first["frame"]
+    assert frames[first["searched_frame"]]["lost"] and frames[first["frame"]]["relocalised"]
+    assert not frames[-1]["lost"]
 
 
 @pytest.fixture(scope="module")
