@@ -81,8 +81,8 @@ class RecordingEvaluator:
         self.inner = inner
         self.log: list[tuple[int, np.ndarray, np.ndarray, TrackResult]] = []
 
-    def evaluate(self, level, R, t):
-        res = self.inner.evaluate(level, R, t)
+    def evaluate(self, level, R, t, affine=(1.0, 0.0)):
+        res = self.inner.evaluate(level, R, t, affine)
         self.log.append((level, np.array(R), np.array(t), res))
         return res
 
@@ -250,3 +250,59 @@ def test_good_and_bad_counts_come_from_the_last_evaluation(rt, camera, keyframe,
     assert out.usage == last.usage
     assert out.good_flags.shape == (reference.level(1).n,)
     assert np.count_nonzero(out.good_flags) == last.good
+
+
+# ------------------------------------------------------------------------ brightness model ----
+#: the frame's exposure against the keyframe: grey = GAIN * render + OFFSET (then 8 bits)
+GAIN, OFFSET = 1.3, -14.0
+
+
+def test_affine_model_tracks_a_frame_with_an_exposure_change(rt, camera, keyframe, pipelines,
+                                                             scene):
+    """The generic offset rendered with 30 % more gain and 14 grey levels less offset: without the
+    model the estimate is several times worse; with it the pose is recovered within 2x the
+    bounds of the unchanged frame, and a K + b matches the true exposure at mid-grey. The fitted
+    gain itself is attenuated towards 1 (measured 1.155 for 1.3): 5 % of the frame clips at 255,
+    and the frame's bilinear interpolation at sub-pixel positions lowers its contrast at the
+    edges where the keypoints are (docs/photometric.md)."""
+    T_wc = offset_pose(OFFSETS["generic"])
+    bright = to_u8(GAIN * synth.render_image(scene, T_wc.matrix(), camera) + OFFSET)
+    frame = frame_pyramid(rt, camera, bright)
+    T_true = T_wc.inverse()
+    pipe = pipelines["dataflow"]
+    plain = track(pipe, keyframe[1], frame)
+    ev = RecordingEvaluator(DeviceEvaluator(pipe, keyframe[1], frame))
+    with_model = SE3Tracker(TrackerSettings(affine=True)).track(ev, SE3())
+    assert not with_model.diverged and with_model.good
+    trans, rot = pose_error(T_true, with_model.T)
+    max_trans, max_rot = POSE_BOUNDS["generic", "dataflow"]
+    assert trans < 2 * max_trans and rot < 2 * max_rot, f"{trans * 1e3:.3f} mm, {rot:.5f} deg"
+    a, b = with_model.affine
+    assert 1.1 < a <= GAIN and abs((a * 128 + b) - (GAIN * 128 + OFFSET)) < 3.0, (a, b)
+    plain_trans, plain_rot = (pose_error(T_true, plain.T) if not plain.diverged else (1.0, 90.0))
+    assert plain_trans > 5 * trans, (plain_trans, trans)
+    assert plain.affine == (1.0, 0.0)
+    # the alternation: one refit pass per level at most
+    assert sum(with_model.evaluations.values()) <= sum(plain.evaluations.values()) + 4 + 20
+
+
+def test_affine_model_off_is_bit_identical_to_the_plain_tracker(rt, camera, keyframe,
+                                                                frame_images, pipelines):
+    """TrackerSettings(affine=False) (the default) runs exactly LSD-SLAM's loop: same passes,
+    same pose bits. On the unchanged frame the model fits a lower contrast (the interpolation's,
+    measured a = 0.935, b = 8.4: the same grey at mid-grey) and costs a little accuracy: measured 0.496 mm,
+    0.0052 deg against 0.418 mm, 0.0035 deg without it (2026-12-17, AMD EPYC, PoCL 3.0); held to
+    1.5x the plain bounds."""
+    _, image = frame_images["generic"]
+    frame = frame_pyramid(rt, camera, image)
+    pipe = pipelines["dataflow"]
+    a = track(pipe, keyframe[1], frame)
+    b = track(pipe, keyframe[1], frame, settings=TrackerSettings(affine=False))
+    assert np.array_equal(a.T.matrix(), b.T.matrix()) and a.evaluations == b.evaluations
+    on = track(pipe, keyframe[1], frame, settings=TrackerSettings(affine=True))
+    T_true = frame_images["generic"][0].inverse()
+    trans, rot = pose_error(T_true, on.T)
+    max_trans, max_rot = POSE_BOUNDS["generic", "dataflow"]
+    assert trans < 1.5 * max_trans and rot < 1.5 * max_rot, f"{trans * 1e3:.3f} mm, {rot:.5f} deg"
+    assert 0.9 < on.affine[0] <= 1.0 and abs(on.affine[0] * 128 + on.affine[1] - 128) < 1.5, \
+        on.affine
