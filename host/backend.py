@@ -29,11 +29,25 @@ start of a sequence can only close against the early keyframes (LSD-SLAM measure
 loop: 0 constraints). Keyframe 0 itself stays excluded in the monocular mode (its depth started
 as noise); with dataset depth (metric, exact from frame 0) ``min_index`` is 0.
 
-Threads (facts 10): in lock-step mode (``threaded=False``) every call runs to completion in the
-caller's thread: deterministic. With ``threaded=True`` the keyframes queue up for a worker thread
-with its own OpenCL command queue (:func:`fork_runtime`, same context), whose optimised poses are
-picked up by the system with :meth:`Backend.take_poses` between frames (the tracking thread never
-waits for it).
+Threads (facts 10): three modes.
+
+* ``overlap=True`` (lock-step's default in :func:`lsdflow.system.build_system`): each finished
+  keyframe's search and optimisation run in a worker thread with its own OpenCL command queue
+  (:func:`fork_runtime`, same context) while tracking and mapping go on; its result is applied at
+  a FIXED later point, when the next keyframe is finished (:meth:`Backend.add_keyframe` waits for
+  the previous search there, :meth:`Backend.sync`) or at the end. What the tracking thread reads
+  (optimised poses, the keyframes' references and views for relocalisation, the graph's
+  neighbours) is a snapshot published only at those points (:meth:`Backend._publish`), so runs
+  stay deterministic: byte-identical run to run, and the same graph as the serial mode.
+* ``overlap=False``, ``threaded=False``: every call runs to completion in the caller's thread.
+* ``threaded=True`` (real-time mode): the keyframes queue up for the worker, whose results are
+  published as soon as they are ready and picked up with :meth:`Backend.take_poses` between
+  frames (the tracking thread never waits for it).
+
+At the end (:meth:`Backend.close`) a final re-tracking pass (LSD-SLAM's idle re-tracking of old
+keyframes, facts 11.1, at one deterministic point) re-tests keyframes whose optimised pose moved.
+The Sim(3) core runs the tracking core's variant (:func:`sim3_defaults`: ``fused`` on PoCL, 2x
+faster than ``dataflow`` per alignment and bit-identical to it).
 """
 from __future__ import annotations
 
@@ -51,7 +65,7 @@ from .constraints import (FailureMemory, KeyframeView, SearchResult, ThumbnailIn
                           find_constraints)
 from .lie import SE3, Sim3
 from .opencl import Runtime
-from .posegraph import PoseGraph
+from .posegraph import PoseGraph, graph_distances
 from .pyramid import TrackingReference
 from .stats import percentiles
 from .tracker import DeviceEvaluator, SE3Tracker, TrackerSettings
@@ -69,6 +83,27 @@ def fork_runtime(rt: Runtime) -> Runtime:
     return r
 
 
+def sim3_defaults(tracking_params) -> dict:
+    """The Sim(3) core's parameters when none are given: the tracking core's variant (its tuning
+    file picks ``fused`` on PoCL's CPU drivers, where the emulated channels of ``dataflow`` are
+    traffic in global memory). The two variants are bit-identical (tests/sim3/test_pipeline.py),
+    so this changes the search's speed only; lanes, banks and compute units keep the Sim(3)
+    table's defaults."""
+    variant = (tracking_params or {}).get("TRACK_VARIANT")
+    return {} if variant is None else {"SIM3_VARIANT": variant}
+
+
+def _snapshot(kf):
+    """What a worker thread reads of a finished keyframe, copied when it is queued (the
+    tracking thread may later re-activate the keyframe and change its depth)."""
+    from types import SimpleNamespace
+
+    copy = (lambda a: None if a is None else np.array(a, copy=True))
+    return SimpleNamespace(id=kf.id, pose=kf.pose, pyramid=kf.pyramid, image=copy(kf.image),
+                           idepth=copy(kf.idepth), var=copy(kf.var), reference=None,
+                           reference_is_final=False)
+
+
 def final_reference(rt: Runtime, kf, compute_units: int, unroll: int) -> TrackingReference:
     """The tracking reference of a finished keyframe from its host inverse depth and variance (NaN
     = none -> -1, invalid) on its own pyramid, with buffers of its own."""
@@ -77,6 +112,12 @@ def final_reference(rt: Runtime, kf, compute_units: int, unroll: int) -> Trackin
     v = np.where(none, -1.0, kf.var).astype(np.float32)
     return TrackingReference(rt, kf.pyramid, d, v, compute_units, unroll)
 
+
+#: facts 11.1: a keyframe is re-tracked only if its pose moved by at least this (|log| of Sim(3))
+#: since its last constraint search.
+RETRACK_MIN_MOVE = 0.01
+
+_RETRACK = object()     #: the worker queue's marker for the final re-tracking pass
 
 #: The close test's permaref tracking (facts 4.8): level 4 only, the "TestTrack" LM settings.
 PERMAREF_SETTINGS = TrackerSettings(max_its=(0, 0, 0, 0, 5), lambda_initial=0.0, step_size_min=1e-3,
@@ -92,6 +133,7 @@ class BackendStats:
     edges_accepted: int = 0
     loop_edges: int = 0               #: accepted constraint tests that are not the parent's
     parent_fallbacks: int = 0
+    retrack_edges: int = 0            #: loop edges the final re-tracking pass added
     optimizations: int = 0
     search_ms: list = field(default_factory=list)
     optimize_ms: list = field(default_factory=list)
@@ -101,7 +143,8 @@ class BackendStats:
     def as_json(self) -> dict:
         return {"keyframes": self.keyframes, "edges_tried": self.edges_tried,
                 "edges_accepted": self.edges_accepted, "loop_edges": self.loop_edges,
-                "parent_fallbacks": self.parent_fallbacks, "optimizations": self.optimizations,
+                "parent_fallbacks": self.parent_fallbacks,
+                "retrack_edges": self.retrack_edges, "optimizations": self.optimizations,
                 "constraint_search_ms": percentiles(self.search_ms),
                 "optimize_ms": percentiles(self.optimize_ms), "busy_s": self.busy_s,
                 "searches": self.searches}
@@ -113,29 +156,45 @@ class Backend:
     def __init__(self, rt: Runtime, camera, compute_units: int, unroll: int, *,
                  fix_scale: bool = False, min_index: int = 1, threaded: bool = False,
                  appearance: bool = True, close_test: bool = True, tracking=None,
-                 tracking_params=None):
+                 tracking_params=None, final_retrack: bool = True, overlap: bool = False,
+                 sim3_params=None):
         self.camera = camera
+        self.final_retrack = final_retrack
+        self._closed = False
         self.compute_units, self.unroll = compute_units, unroll
         self.fix_scale = fix_scale
         self.min_index = min_index
         self.threaded = threaded
-        self.rt = fork_runtime(rt) if threaded else rt
+        #: lock-step with the search overlapped: a worker thread, results applied at fixed points
+        self.overlap = bool(overlap) and not threaded
+        self._worker = threaded or self.overlap
+        self.rt = fork_runtime(rt) if self._worker else rt
         self.graph = PoseGraph()
+        # the worker's own state; what the tracking thread reads (references, views, the graph's
+        # neighbours) is a snapshot published by _publish
+        self._refs: dict[int, TrackingReference] = {}
+        self._views: dict[int, KeyframeView] = {}
         self.references: dict[int, TrackingReference] = {}
         self.views: dict[int, KeyframeView] = {}
+        self._adjacency: dict[int, set[int]] = {}
+        self._worker_poses: dict[int, Sim3] | None = None
         self.parents: dict[int, int | None] = {}
+        #: each vertex's pose when it was added (tracking's estimate), for diagnosis
+        self.initial_poses: dict[int, Sim3] = {}
+        self._searched_at: dict[int, Sim3] = {}   #: pose at the last constraint search
         self.failures = FailureMemory()
         self.index = ThumbnailIndex() if appearance else None
         self.close_test = close_test
         self.stats = BackendStats()
         self._tracking = tracking      #: the tracking pipeline (lock-step: the system's)
         self._tracking_params = tracking_params
+        self.sim3_params = sim3_params if sim3_params is not None else sim3_defaults(tracking_params)
         self._lock = threading.Lock()
         self._pending_poses: dict[int, Sim3] | None = None
         self._queue: queue.Queue = queue.Queue()
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
-        if threaded:
+        if self._worker:
             self._thread = threading.Thread(target=self._run, name="lsdflow-constraints",
                                             daemon=True)
             self._thread.start()
@@ -150,19 +209,20 @@ class Backend:
         return self._tracking
 
     def _align(self):
-        from .sim3.align import sim3_aligner
-        return sim3_aligner(self.rt, self.references, fix_scale=self.fix_scale)
+        from .sim3.align import pipeline_for, sim3_aligner
+        return sim3_aligner(self.rt, self._refs, pipeline_for(self.rt, self.sim3_params),
+                            fix_scale=self.fix_scale)
 
     def _track_se3(self, ref_id: int, frame_id: int, init: SE3) -> tuple[SE3, bool]:
         """Permaref SE(3) tracking of keyframe ``frame_id``'s image on ``ref_id`` (facts 4.8)."""
-        ref = self.references[ref_id]
-        pyr = self.references[frame_id].pyramid
+        ref = self._refs[ref_id]
+        pyr = self._refs[frame_id].pyramid
         out = SE3Tracker(PERMAREF_SETTINGS).track(DeviceEvaluator(self.tracking, ref, pyr), init)
         return out.T, bool(out.good and not out.diverged)
 
     def _reference(self, kf) -> TrackingReference:
-        # threaded: always a reference of the back end's own runtime (queue)
-        if not self.threaded and getattr(kf, "reference_is_final", False) and kf.reference is not None:
+        # with a worker: always a reference of the back end's own runtime (queue)
+        if not self._worker and getattr(kf, "reference_is_final", False) and kf.reference is not None:
             return kf.reference
         return final_reference(self.rt, kf, self.compute_units, self.unroll)
 
@@ -171,31 +231,62 @@ class Backend:
         """A finished keyframe (pose, idepth, var, image, pyramid) with its tracking parent;
         ``parent_pose``: the parent's pose as the caller knew it when ``kf.pose`` was made (the
         vertex starts at the parent's current estimate times the tracked relative pose)."""
-        item = (kf, parent_id, kf.pose, parent_pose)
-        if self.threaded:
+        if self._worker:
+            if self.overlap:    # the previous keyframe's search ends here: a fixed point
+                self.sync()
             self._raise()
-            self._queue.put(item)
+            self._queue.put((_snapshot(kf), parent_id, kf.pose, parent_pose))
         else:
-            self._process(*item)
+            self._process(kf, parent_id, kf.pose, parent_pose)
+
+    def sync(self) -> None:
+        """Lock-step overlap: wait for the queued search to finish and publish its results
+        (poses for :meth:`take_poses`, references, views, neighbours). Called at fixed points
+        only (a keyframe finished, the end), so the results are deterministic."""
+        if self._worker:
+            self._queue.join()
+        self._raise()
+        self._publish()
+
+    def _publish(self) -> None:
+        with self._lock:
+            if self._worker_poses is not None:
+                self._pending_poses = self._worker_poses
+                self._worker_poses = None
+            self.references = dict(self._refs)
+            self.views = dict(self._views)
+            self._adjacency = self.graph.adjacency()
+
+    def _done(self) -> None:
+        """A job finished: published now, unless lock-step overlap publishes at sync()."""
+        if not self.overlap:
+            self._publish()
 
     def _process(self, kf, parent_id: int | None, pose: Sim3, parent_pose: Sim3 | None) -> None:
+        try:
+            self._search(kf, parent_id, pose, parent_pose)
+        finally:
+            self._done()
+
+    def _search(self, kf, parent_id: int | None, pose: Sim3, parent_pose: Sim3 | None) -> None:
         t0 = time.perf_counter()
-        if kf.id in self.views:     # a re-activated keyframe finished again: new depth only
-            self.references[kf.id] = self._reference(kf)
+        if kf.id in self._views:     # a re-activated keyframe finished again: new depth only
+            self._refs[kf.id] = self._reference(kf)
             self.stats.busy_s += time.perf_counter() - t0
             return
         ref = self._reference(kf)
-        self.references[kf.id] = ref
+        self._refs[kf.id] = ref
         self.parents[kf.id] = parent_id
         # the vertex's pose: the parent's current estimate times the tracked relative pose
         if parent_id is not None and parent_id in self.graph and parent_pose is not None:
             pose = self.graph.pose(parent_id) @ (parent_pose.inverse() @ pose)
-        view = KeyframeView(kf.id, len(self.views), pose, float(ref.mean_idepth), self.camera,
+        view = KeyframeView(kf.id, len(self._views), pose, float(ref.mean_idepth), self.camera,
                             parent_id)
         self.graph.add_keyframe(kf.id, pose)
-        self.views[kf.id] = view
+        self.initial_poses[kf.id] = pose
+        self._views[kf.id] = view
         self.stats.keyframes += 1
-        if parent_id is None or parent_id not in self.views:
+        if parent_id is None or parent_id not in self._views:
             if self.index is not None and kf.image is not None:
                 self.index.add(kf.id, kf.image)
             self.stats.busy_s += time.perf_counter() - t0
@@ -204,12 +295,13 @@ class Backend:
         if self.index is not None and kf.image is not None:
             # far loops only: keyframes fewer than 4 edges from the parent are close anyway
             skip = {k for k, d in self.graph.graph_distances(parent_id).items() if d < 4}
-            skip |= {k for k, v in self.views.items() if v.index < self.min_index}
+            skip |= {k for k, v in self._views.items() if v.index < self.min_index}
             best = self.index.best_match(kf.image, exclude=skip | {kf.id})
             match = best[0] if best is not None else None
             self.index.add(kf.id, kf.image)
+        self._searched_at[kf.id] = view.cam_to_world
         res: SearchResult = find_constraints(
-            view, self.views, self.graph.adjacency(), self._align(),
+            view, self._views, self.graph.adjacency(), self._align(),
             track_se3=self._track_se3 if self.close_test else None, appearance_match=match,
             failures=self.failures, force_parent=True, min_index=self.min_index)
         for e in res.edges:
@@ -231,6 +323,46 @@ class Backend:
         self._optimize()
         self.stats.busy_s += time.perf_counter() - t0
 
+    def retrack(self) -> int:
+        """LSD-SLAM's re-tracking of old keyframes (facts 11.1: forceParent off, no appearance
+        match, close threshold 1), run for every keyframe in order of id whose optimised pose has
+        moved (|log| >= RETRACK_MIN_MOVE) since its last constraint search, then one optimisation
+        if an edge was added. Lock-step runs it at one fixed point (the end of the sequence), so
+        results stay deterministic; returns the number of accepted edges."""
+        t0 = time.perf_counter()
+        added = 0
+        for k in sorted(self._views):
+            view = self._views[k]
+            last = self._searched_at.get(k)
+            if last is None or view.parent is None:
+                continue
+            moved = float(np.linalg.norm((view.cam_to_world @ last.inverse()).log()))
+            if moved < RETRACK_MIN_MOVE:
+                continue
+            res = find_constraints(view, self._views, self.graph.adjacency(), self._align(),
+                                   track_se3=self._track_se3 if self.close_test else None,
+                                   appearance_match=None, failures=self.failures,
+                                   force_parent=False, min_index=self.min_index)
+            self._searched_at[k] = view.cam_to_world
+            for e in res.edges:
+                e.add_to(self.graph)
+            self.stats.edges_tried += res.tried
+            self.stats.edges_accepted += res.accepted
+            self.stats.loop_edges += res.accepted
+            self.stats.retrack_edges += res.accepted
+            self.stats.searches.append({
+                "keyframe": k, "retrack": True, "candidates": res.candidates, "close": res.close,
+                "far": res.far,
+                "tests": [{"b": t.b, "accepted": t.accepted, "stage": t.stage,
+                           "consistency": t.consistency if math.isfinite(t.consistency) else None}
+                          for t in res.tests]})
+            added += res.accepted
+        if added:
+            self._optimize()
+        self.stats.busy_s += time.perf_counter() - t0
+        self._done()
+        return added
+
     def _optimize(self) -> None:
         t0 = time.perf_counter()
         self.graph.optimize()
@@ -239,11 +371,11 @@ class Backend:
         poses = self.graph.poses()
         if self.fix_scale:  # metric mode: the graph's scale freedom is not used (scale 1)
             poses = {k: Sim3(p.R, p.t, 1.0) for k, p in poses.items()}
+        for k, p in poses.items():
+            v = self._views[k]
+            self._views[k] = KeyframeView(v.id, v.index, p, v.mean_idepth, v.camera, v.parent)
         with self._lock:
-            for k, p in poses.items():
-                v = self.views[k]
-                self.views[k] = KeyframeView(v.id, v.index, p, v.mean_idepth, v.camera, v.parent)
-            self._pending_poses = dict(poses)
+            self._worker_poses = dict(poses)
 
     # --- poses out ------------------------------------------------------------------------------
     def take_poses(self) -> dict[int, Sim3] | None:
@@ -254,26 +386,36 @@ class Backend:
         return p
 
     def wait_idle(self) -> None:
-        """Block until every queued keyframe has been processed (threaded mode)."""
-        if self.threaded:
-            self._queue.join()
-        self._raise()
+        """Block until every queued keyframe has been processed and publish the results."""
+        self.sync()
 
     def close(self) -> None:
+        """The end of the sequence: the final re-tracking pass (:meth:`retrack`, if
+        ``final_retrack``), then the worker thread ends."""
+        if self._closed:
+            return
+        self._closed = True
         if self._thread is not None:
+            if self.final_retrack:
+                self._queue.put(_RETRACK)
             self._queue.put(None)
             self._thread.join()
             self._thread = None
+        elif self.final_retrack and self._error is None:
+            self.retrack()
         self._raise()
+        self._publish()
 
     # --- queries (relocalisation) ----------------------------------------------------------------
     def neighbours_first(self, last_id: int | None) -> list[int]:
         """Keyframe ids in the graph ordered by graph distance from ``last_id`` (its neighbours
         first), then the unreachable ones; ties by id, newest first."""
-        ids = self.graph.keyframe_ids()
-        if last_id is None or last_id not in self.graph:
+        with self._lock:
+            adjacency = self._adjacency
+        ids = list(adjacency)
+        if last_id is None or last_id not in adjacency:
             return sorted(ids, reverse=True)
-        dist = self.graph.graph_distances(last_id)
+        dist = graph_distances(adjacency, last_id)
         return sorted(ids, key=lambda k: (dist.get(k, 10 ** 9), -k))
 
     # --- the worker thread -------------------------------------------------------------------------
@@ -284,7 +426,10 @@ class Backend:
                 if item is None:
                     return
                 if self._error is None:
-                    self._process(*item)
+                    if item is _RETRACK:
+                        self.retrack()
+                    else:
+                        self._process(*item)
             except BaseException as exc:    # surfaced in the caller's thread
                 self._error = exc
             finally:

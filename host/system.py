@@ -53,7 +53,7 @@ from .lie import SE3, Sim3
 from .mapper import MappedDepth
 from .opencl import Runtime
 from .pyramid import FramePyramid, TrackingReference
-from .tracker import DeviceEvaluator, SE3Tracker
+from .tracker import DeviceEvaluator, SE3Tracker, TrackerSettings
 from .tracking.pipeline import TrackingPipeline
 
 
@@ -127,6 +127,7 @@ class FrameRecord:
     keypoints: int = 0
     usage: float = 0.0
     kf_score: float = 0.0
+    affine: tuple = (1.0, 0.0)        #: tracking's brightness model (a, b) against the keyframe
 
     @property
     def scaled_pose(self) -> Sim3:
@@ -161,6 +162,7 @@ class PoseEstimate:
     bad_count: int
     n_in: int
     reference: Any = None           #: the TrackingReference it was tracked on (None: kf.reference)
+    affine: tuple = (1.0, 0.0)      #: brightness against the keyframe, I ~ a I_kf + b (docs/photometric.md)
 
 
 # --- pose sources --------------------------------------------------------------------------------
@@ -172,6 +174,7 @@ class TrackerPoses:
 
     def __init__(self, tracker: SE3Tracker | None = None):
         self.tracker = tracker or SE3Tracker()
+        self._affine = (None, (1.0, 0.0))  # (keyframe id, the last frame's (a, b) on it)
 
     def bind(self, tracking: TrackingPipeline) -> None:
         self.tracking = tracking
@@ -180,12 +183,18 @@ class TrackerPoses:
         return Sim3()
 
     def estimate(self, kf: Keyframe, pyramid: FramePyramid, frame, prior: SE3) -> PoseEstimate:
-        """Track ``frame`` on ``kf`` from ``prior`` (keyframe -> frame)."""
+        """Track ``frame`` on ``kf`` from ``prior`` (keyframe -> frame). The brightness model
+        (with the tracker's ``affine`` setting) is relative to ``kf`` and starts from the last
+        frame's on the same keyframe, from (1, 0) on another (docs/photometric.md)."""
         ref = kf.reference      # one reference per frame: the mapping thread may replace it
-        out = self.tracker.track(DeviceEvaluator(self.tracking, ref, pyramid), prior)
+        kf_id, ab = self._affine
+        out = self.tracker.track(DeviceEvaluator(self.tracking, ref, pyramid), prior,
+                                 ab if kf_id == kf.id else (1.0, 0.0))
+        if not out.diverged:
+            self._affine = (kf.id, out.affine)
         return PoseEstimate(out.frame_to_keyframe, out.diverged, out.good, out.good_flags, out.usage,
                             out.initial_tracked_residual, out.time_ms, out.iterations, out.evaluations,
-                            out.good_count, out.bad_count, out.n_in, ref)
+                            out.good_count, out.bad_count, out.n_in, ref, out.affine)
 
 
 class GroundTruthPoses:
@@ -717,6 +726,7 @@ class SlamSystem:
                           good=est.good_count, bad=est.bad_count, n_in=est.n_in,
                           keypoints=kf.keypoints, usage=est.usage)
         rec.relocalised = relocalised and not lost
+        rec.affine = tuple(getattr(est, "affine", (1.0, 0.0)))
         if lost:
             return self._lost(frame, pyramid, rec, last)
         self._tracking_lost = False
@@ -786,13 +796,14 @@ def build_system(rt: Runtime, camera, pose_source: str = "track", depth_source: 
                  tracking_params: Mapping[str, Any] | None = None,
                  mapping_params: Mapping[str, Any] | None = None,
                  groundtruth: np.ndarray | None = None, seed: int = 0, map_observer=None,
-                 backend: bool = True, threaded: bool = False) -> SlamSystem:
+                 backend: bool = True, threaded: bool = False, affine: bool = False) -> SlamSystem:
     """The system of a run mode by the CLI's names: ``pose_source`` ``track`` | ``groundtruth``
     (with ``groundtruth``: (N, 4, 4) camera-to-world, world = first camera), ``depth_source``
     ``mapping`` (``mapping_params``, ``seed`` of the random initialisation, ``map_observer`` for
     the DepthMap) | ``dataset``. ``backend``: with tracked poses, the pose graph, constraint
     search and relocalisation onto graph keyframes (:mod:`lsdflow.backend`); ``threaded``: the
-    back end in its own thread (real-time mode) instead of lock-step."""
+    back end in its own thread (real-time mode) instead of lock-step. ``affine``: the tracker's
+    affine brightness model (docs/photometric.md)."""
     if pose_source not in ("track", "groundtruth"):
         raise ValueError(f"pose_source must be 'track' or 'groundtruth', not {pose_source!r}")
     if depth_source not in ("mapping", "dataset"):
@@ -802,7 +813,8 @@ def build_system(rt: Runtime, camera, pose_source: str = "track", depth_source: 
     if pose_source == "groundtruth" and depth_source == "dataset":
         raise ValueError("dataset depth tracks every frame on depth images; it is not combined "
                          "with ground-truth poses")
-    poses = TrackerPoses() if pose_source == "track" else GroundTruthPoses(groundtruth)
+    poses = (TrackerPoses(SE3Tracker(TrackerSettings(affine=affine))) if pose_source == "track"
+             else GroundTruthPoses(groundtruth))
     depth = (MappedDepth(mapping_params, seed, map_observer, threaded=threaded)
              if depth_source == "mapping" else DatasetDepth())
     system = SlamSystem(rt, camera, poses, depth, tracking_params)
@@ -811,7 +823,7 @@ def build_system(rt: Runtime, camera, pose_source: str = "track", depth_source: 
         metric = depth_source == "dataset"
         system.backend = Backend(rt, camera, system.tracking.compute_units, system.tracking.unroll,
                                  fix_scale=metric, min_index=0, threaded=threaded,
-                                 tracking=None if threaded else system.tracking,
+                                 overlap=not threaded, tracking=None,
                                  tracking_params=tracking_params)
     if threaded and pose_source == "track":
         system.relocaliser = BackgroundRelocaliser(rt, tracking_params, system.tracker)

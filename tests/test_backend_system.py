@@ -139,17 +139,32 @@ def test_two_lockstep_runs_write_identical_outputs(runtime, loop_seq, tmp_path):
         def groundtruth_for(self, stamps):
             return self.seq.groundtruth_for(stamps)
 
-    outs = []
-    for k in range(2):
+    outs, systems = [], []
+    for k in range(3):
         system = build_system(runtime, loop_seq.camera, "track", "mapping")
+        assert system.backend.overlap, "lock-step overlaps the constraint search by default"
+        if k == 2:      # the same back end without the overlap: every search ends where it starts
+            from lsdflow.backend import Backend
+            system.backend = Backend(runtime, loop_seq.camera, system.tracking.compute_units,
+                                     system.tracking.unroll, min_index=0, overlap=False,
+                                     tracking=system.tracking)
         run_lockstep(system, Prefix(loop_seq))
         assert system.backend.stats.edges_tried > 0
         out = tmp_path / f"run{k}"
         write_outputs(out, system, Prefix(loop_seq), {"run": 0}, 1.0)
         outs.append(out)
+        systems.append(system)
     for name in ("trajectory.txt", "keyframes.txt", "graph.txt", "map.ply"):
-        a, b = (o / name for o in outs)
+        a, b = (o / name for o in outs[:2])
         assert a.read_bytes() == b.read_bytes(), name
+    # overlapped (results applied one keyframe later) against serial: the same edges and, up to
+    # rounding (a vertex's first guess is composed from poses applied at other times), poses
+    ov, serial = (s.backend.graph for s in (systems[0], systems[2]))
+    assert [(e.a, e.b, e.kind) for e in ov.edges()] == [(e.a, e.b, e.kind) for e in serial.edges()]
+    for k, T in serial.poses().items():
+        U = ov.pose(k)
+        assert np.allclose(U.matrix(), T.matrix(), rtol=0, atol=1e-9), k
+    assert (outs[0] / "trajectory.txt").read_bytes() == (outs[2] / "trajectory.txt").read_bytes()
 
 
 def test_realtime_threads_track_map_and_optimise(runtime, loop_seq):
@@ -225,6 +240,8 @@ def test_reactivated_old_keyframe_is_tracked_and_mapped_again(runtime, loop_seq)
         system.process(loop_seq[i])
     kf1 = system.store.keyframe(1)
     assert kf1.finished and kf1 is not system.keyframe
+    system.backend.sync()   # the overlapped search's poses, so `first` is in the graph's state
+    system._apply_backend_poses()
     first = {j: system.store.world_pose(j) for j in range(12, 22)}
     again = dataclasses.replace(loop_seq[kf1.frame_index], index=50,
                                 timestamp=loop_seq[50].timestamp)
