@@ -10,11 +10,16 @@ pass over the first frames compiles the kernels; then
   share of frames mapping handled at that rate, ``latency_ms_*_realtime`` from a frame's hand-over
   to its pose.
 
-Numbers are printed, never asserted in tests.
+Beside wall-clock rates, each run reports the process's CPU time per frame (``time.process_time``:
+every thread, PoCL's worker threads included) and the cores it kept busy on average
+(``cpu_cores_*`` = CPU time / wall time): on the project's 2-core machine a rate of F frames/s
+needs at most 2000 / F CPU ms per frame, which is what bounds real-time mode
+(docs/performance.md, "System speed"). Numbers are printed, never asserted in tests.
 """
 from __future__ import annotations
 
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -56,9 +61,13 @@ def bench_system(args, rt, tracking_params: dict, mapping_params: dict) -> dict:
     warm.close()
 
     lock = system(False)
+    c0 = time.process_time()
     t_lock = run_lockstep(lock, seq)
+    cpu_lock = time.process_time() - c0
     real = system(True)
+    c0 = time.process_time()
     t_real = run_realtime(real, seq, paced=False)
+    cpu_real = time.process_time() - c0
 
     def loop_gap(s):
         stamps, poses = s.store.trajectory()
@@ -97,5 +106,11 @@ def bench_system(args, rt, tracking_params: dict, mapping_params: dict) -> dict:
         "lost_frames_lockstep": sum(r.lost for r in lock.records),
         "lost_frames_realtime": sum(r.lost for r in real.records),
         "reader_busy_s_lockstep": t_lock.read_s,
+        "reader_busy_s_realtime": t_real.read_s,
+        "cpu_ms_per_frame_lockstep": cpu_lock * 1e3 / max(t_lock.processed, 1),
+        "cpu_ms_per_frame_realtime": cpu_real * 1e3 / max(t_real.processed, 1),
+        "cpu_cores_lockstep": cpu_lock / t_lock.wall_s if t_lock.wall_s > 0 else None,
+        "cpu_cores_realtime": cpu_real / t_real.wall_s if t_real.wall_s > 0 else None,
+        "mapping_dropped_realtime": getattr(real.depth_source, "dropped", 0),
         "start_end_gap_lockstep": loop_gap(lock),
     }

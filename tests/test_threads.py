@@ -164,3 +164,17 @@ def test_a_keyframes_unreadable_depth_image_is_one_error_line(seq_dir, tmp_path,
     assert len(lines) == 1 and lines[0].startswith("lsdflow: error: ") and first.name in lines[0]
     assert "libpng" not in lines[0]
 
+
+
+def test_system_bench_reports_rates_and_cpu_per_frame(seq_dir, capsys):
+    import json
+
+    from lsdflow.cli import main
+
+    assert main(["bench", "--what", "system", str(seq_dir), "--max-frames", "12", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for mode in ("lockstep", "realtime"):
+        assert out[f"fps_{mode}"] > 0 and out[f"cpu_ms_per_frame_{mode}"] > 0
+        assert out[f"cpu_cores_{mode}"] > 0
+    assert 0 < out["mapped_share_realtime"] <= 1 and out["frames"] == 12
+    assert out["latency_ms_p99_realtime"] >= out["latency_ms_median_realtime"]
