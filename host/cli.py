@@ -89,6 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "lock-step, tracking waits for mapping)")
     p.add_argument("--no-backend", action="store_true",
                    help="visual odometry only: no pose graph, loop closure or relocalisation")
+    p.add_argument("--affine", action=argparse.BooleanOptionalAction, default=False,
+                   help="affine brightness model (gain, offset per frame against its keyframe, "
+                        "DSO-style) in tracking and stereo; for exposure changes "
+                        "(docs/photometric.md; default off)")
     v = p.add_mutually_exclusive_group()
     v.add_argument("--viewer", action="store_true",
                    help="watch the run live in the rerun viewer (spawned; needs "
@@ -266,10 +270,11 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
 
     realtime = bool(getattr(args, "realtime", False))
     backend = not getattr(args, "no_backend", False)
-    info.update(mode="realtime" if realtime else "lockstep", backend=backend)
+    affine = bool(getattr(args, "affine", False))
+    info.update(mode="realtime" if realtime else "lockstep", backend=backend, affine=affine)
     system = build_system(rt, seq.camera, pose_source, depth_source, tracking_params=tparams,
                           mapping_params=mparams, groundtruth=gt, seed=getattr(args, "seed", 0),
-                          backend=backend, threaded=realtime)
+                          backend=backend, threaded=realtime, affine=affine)
     bar = Progress(len(seq), "slam" if depth_source == "mapping" else "tracking", enabled=not quiet)
 
     def progress(n, rec):

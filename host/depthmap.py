@@ -54,7 +54,8 @@ class TrackedFrame:
     #: keyframe: :meth:`ground_truth_depth`)
     depth_gt: Any = field(default=None, repr=False)
     image: np.ndarray | None = field(default=None, repr=False)
-
+    #: brightness against the parent keyframe from tracking, I ~ a I_kf + b (docs/photometric.md)
+    affine: tuple = (1.0, 0.0)
 
     def ground_truth_depth(self) -> np.ndarray | None:
         """``depth_gt`` as an array (or None), decoding it now if it was handed over lazily."""
@@ -195,7 +196,8 @@ class DepthMap:
         u = make_update(self.camera, frame.frame_to_kf.inverse(), tracking_residual=frame.tracking_residual,
                         ref_id=float(frame.index), frames_tracked=kf.frames_tracked,
                         frames_mapped=kf.frames_mapped, observe=True, fill=True, regularize=True,
-                        use_tracking_flags=use_flags)
+                        use_tracking_flags=use_flags,
+                        affine=frame.affine if frame.parent_id == kf.id else (1.0, 0.0))
         if self.observer is not None:
             fp = self.pipe.fixed_point
             cache = (lambda p: p.host_fixed(0)) if fp else (lambda p: p.host_image(0))

@@ -241,7 +241,8 @@ class MappedDepth:
         tracked = TrackedFrame(frame.index, frame.timestamp, pyramid, est.frame_to_kf, kf.id,
                                tracking_flags_grid(getattr(est, "reference", None) or kf.reference,
                                                    est.good_flags), float(est.residual),
-                               depth_gt=lazy_depth(frame), image=np.asarray(frame.image, np.float32))
+                               depth_gt=lazy_depth(frame), image=np.asarray(frame.image, np.float32),
+                               affine=tuple(getattr(est, "affine", (1.0, 0.0))))
         if self.threaded:
             self._prepare(pyramid)
             self._command(("track", tracked, make_keyframe,

@@ -43,7 +43,7 @@ class AffineSettings:
     #: drops)
     refits_per_level: int = 1
     #: smallest change of (a, b) that is worth a pass: |da| * 128 + |db| in grey levels
-    min_change: float = 0.05
+    min_change: float = 0.5
 
 
 def fit_affine(sums: np.ndarray, s: AffineSettings = AffineSettings()) -> tuple[float, float] | None:
