@@ -111,6 +111,9 @@ class DepthMap:
         self._flags = cl.Buffer(rt.context, MF.READ_WRITE, max(1, (camera.width // 2) * (camera.height // 2)))
         self.last_result: MapUpdateResult | None = None
         self.observer = observer
+        #: facts 8.6: the keyframe is a re-activated one (stereo never skips a pixel as already
+        #: good, facts 7.3); set by the mapping depth source
+        self.reactivated = False
 
     # --- buffers ------------------------------------------------------------------------------
     @property
@@ -196,7 +199,7 @@ class DepthMap:
         u = make_update(self.camera, frame.frame_to_kf.inverse(), tracking_residual=frame.tracking_residual,
                         ref_id=float(frame.index), frames_tracked=kf.frames_tracked,
                         frames_mapped=kf.frames_mapped, observe=True, fill=True, regularize=True,
-                        use_tracking_flags=use_flags,
+                        use_tracking_flags=use_flags, reactivated=self.reactivated,
                         affine=frame.affine if frame.parent_id == kf.id else (1.0, 0.0))
         if self.observer is not None:
             fp = self.pipe.fixed_point

@@ -369,6 +369,7 @@ class MappedDepth:
             self.depth.keyframe = kf
             cl.enqueue_copy(self.rt.queue, self.depth.current, reactivated_records(data))
             self.depth._filters(fill=False, regularize=True)
+        self.depth.reactivated = True
         kf.finished = False
         kf.frames_mapped = 0
         kf.frames_tracked = 0
@@ -411,6 +412,7 @@ class MappedDepth:
             if not self.threaded:           # (threaded: the tracking thread drops it on taking
                 kf.reference = None         # the new keyframe) the old keyframe keeps its pyramid
             self.keyframe = new
+            self.depth.reactivated = False
             self._refresh_reference()
             self._frame_of_kf = None
             self.queue.frames.clear()

@@ -144,6 +144,7 @@ def covered_run(runtime, loop_path):
     def spy(current, kf):
         stored = copy.deepcopy(mapper.reactivation.get(kf.id))
         reactivate(current, kf)
+        assert mapper.depth.reactivated, "its stereo updates are a re-activated keyframe's"
         seen.append((kf.id, stored, mapper.depth.host_records(), mapper.depth.host_depth(),
                      kf.idepth.copy(), kf.var.copy()))
 
