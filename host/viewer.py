@@ -109,25 +109,32 @@ _TURBO: np.ndarray | None = None
 
 
 def _turbo() -> np.ndarray:
-    """matplotlib's 'turbo' colour map as a (256, 3) uint8 table (made once)."""
+    """matplotlib's 'turbo' colour map as 256 RGBA pixels packed little-endian in uint32 (made
+    once)."""
     global _TURBO
     if _TURBO is None:
         from matplotlib import colormaps
 
-        _TURBO = np.rint(colormaps["turbo"](np.linspace(0.0, 1.0, 256))[:, :3] * 255).astype(np.uint8)
+        rgba = np.full((256, 4), 255, np.uint8)
+        rgba[:, :3] = np.rint(colormaps["turbo"](np.linspace(0.0, 1.0, 256))[:, :3] * 255)
+        _TURBO = rgba.view("<u4").ravel()
     return _TURBO
 
 
 def idepth_colour(idepth: np.ndarray, var: np.ndarray, image: np.ndarray,
                   hi: float) -> np.ndarray:
-    """The keyframe's inverse depth as LSD-SLAM's depth window shows it: (h, w, 3) uint8, the
-    'turbo' colour of ρ on [0, hi] (far blue, near red; clipped) where there is an estimate
-    (variance > 0), the keyframe's grey value where there is none."""
+    """The keyframe's inverse depth as LSD-SLAM's depth window shows it: (h, w, 4) uint8 RGBA
+    (opaque), the 'turbo' colour of ρ on [0, hi] (far blue, near red; clipped, 256 steps) where
+    there is an estimate (variance > 0), the keyframe's grey value where there is none. (One
+    table look-up and one select on packed pixels: about 4 ms at 640x480.)"""
     valid = var > 0
-    t = np.clip(np.where(valid, idepth, 0.0) / hi, 0.0, 1.0) if hi > 0 else np.zeros(idepth.shape)
-    rgb = _turbo()[np.rint(t * 255).astype(np.intp)]
-    rgb[~valid] = grey_u8(image)[~valid, None]
-    return rgb
+    scale = np.float32(255.0 / hi) if hi > 0 else np.float32(0.0)
+    with np.errstate(invalid="ignore"):
+        idx = np.clip(np.where(valid, idepth, 0.0).astype(np.float32) * scale + np.float32(0.5),
+                      0.0, 255.49).astype(np.uint8)
+    grey = grey_u8(image).astype("<u4") * np.uint32(0x010101) | np.uint32(0xFF000000)
+    packed = np.where(valid, _turbo()[idx], grey).astype("<u4")
+    return packed.view(np.uint8).reshape(*idepth.shape, 4)
 
 
 def idepth_range(reference) -> float:
@@ -208,6 +215,7 @@ class RerunViewer:
         self.frames_skipped = 0
         self.hook_ms: list[float] = []           #: the tracking thread's time in the hook
         self.log_ms: list[float] = []            #: the logging thread's time per snapshot
+        self.log_cpu_ms: list[float] = []        #: ... of which it ran on a core (thread_time)
         # tracking-thread state: what the snapshots have handed over so far
         self._positions: list[np.ndarray] = []
         self._kf_pose: dict[int, Sim3] = {}      #: the pose each keyframe was last handed over with
@@ -319,9 +327,10 @@ class RerunViewer:
                 if snap is None:
                     return
                 if self._error is None:
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.thread_time()
                     self._log(snap)
                     self.log_ms.append((time.perf_counter() - t0) * 1e3)
+                    self.log_cpu_ms.append((time.thread_time() - c0) * 1e3)
             except BaseException as exc:        # surfaced in the tracking thread
                 self._error = exc
             finally:
@@ -356,7 +365,8 @@ class RerunViewer:
         if snap.kf_reference is not None:
             ref = snap.kf_reference
             log("keyframe/idepth", rr.Image(idepth_colour(ref.idepth0_host, ref.var0_host,
-                                                          snap.kf_image, idepth_range(ref))))
+                                                          snap.kf_image, idepth_range(ref)),
+                                            color_model="RGBA"))
 
     def _raise(self) -> None:
         if self._error is not None:
@@ -366,8 +376,10 @@ class RerunViewer:
     # --- the end ---------------------------------------------------------------------------------
     def summary(self) -> dict:
         """The viewer's own time (``stats.json`` ``run.viewer``): in the tracking thread (the
-        hook) and in the logging thread, per frame."""
+        hook) and in the logging thread per frame, wall-clock and on a core (``cpu``: the
+        thread's CPU time; the wall-clock time also counts waiting for the GIL and the cores)."""
         hook, logged = np.asarray(self.hook_ms, np.float64), np.asarray(self.log_ms, np.float64)
+        cpu = np.asarray(self.log_cpu_ms, np.float64)
         out = {"mode": "save" if self.save is not None else "spawn",
                "file": str(self.save) if self.save is not None else None,
                "frames": self.frames, "frames_skipped": self.frames_skipped,
@@ -376,7 +388,8 @@ class RerunViewer:
             out.update(hook_ms_median=float(np.median(hook)), hook_ms_max=float(hook.max()))
         if logged.size:
             out.update(logging_ms_median=float(np.median(logged)),
-                       logging_ms_max=float(logged.max()))
+                       logging_ms_max=float(logged.max()), logging_cpu_ms_total=float(cpu.sum()),
+                       logging_cpu_ms_median=float(np.median(cpu)))
         return out
 
     def flush(self) -> None:

@@ -275,11 +275,15 @@ def test_idepth_colour_shows_the_grey_image_where_there_is_no_estimate():
     var = np.array([[1e-3, 1e-3, 1e-3, 1e-3, 1e-3, -1.0]], np.float32)
     grey = np.array([[10, 20, 30, 40, 50, 77.4]], np.float32)
     rgb = idepth_colour(idepth, var, grey, hi=2.0)
-    assert rgb.shape == (1, 6, 3) and rgb.dtype == np.uint8
-    assert rgb[0, 5].tolist() == [77, 77, 77]              # no estimate: the keyframe's grey
+    assert rgb.shape == (1, 6, 4) and rgb.dtype == np.uint8
+    assert np.all(rgb[..., 3] == 255)                      # opaque
+    assert rgb[0, 5].tolist() == [77, 77, 77, 255]         # no estimate: the keyframe's grey
     assert rgb[0, 3].tolist() == rgb[0, 4].tolist()        # clipped at the top of the scale
     assert rgb[0, 0, 2] > rgb[0, 0, 0] and rgb[0, 3, 0] > rgb[0, 3, 2]  # far blue, near red
     assert len({tuple(c) for c in rgb[0, :4]}) == 4        # distinct colours along the scale
+    from matplotlib import colormaps
+    turbo = np.rint(colormaps["turbo"](np.array([0.0, 0.25, 0.5]))[:, :3] * 255)
+    assert np.array_equal(rgb[0, :3, :3], turbo.astype(np.uint8))  # 0, 0.5, 1.0 of 2.0
 
     class Ref:
         mean_idepth = 0.25
