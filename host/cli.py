@@ -399,6 +399,8 @@ def cmd_bench(args) -> int:
         raise ParamError("--compare is for --what mapping")
     if args.frames < 1:
         raise ParamError(f"--frames must be at least 1, got {args.frames}")
+    if args.reference_frames < 0:
+        raise ParamError(f"--reference-frames must be at least 0, got {args.reference_frames}")
 
     rt = default_runtime(args.device, "mapping" if args.what == "system" else args.what)
     used: dict = {}

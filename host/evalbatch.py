@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import csv
 import io as _io
+import math
 import time
 from pathlib import Path
 
@@ -149,6 +150,15 @@ def add_parser(sub, add_sequence_args, add_device_args) -> None:
 
 
 def cmd_eval(args, cmd_run) -> int:
+    # options every sequence shares: refused once, before any folder is made or run started
+    if args.max_frames is not None and args.max_frames < 1:
+        raise InputError(f"--max-frames must be at least 1, got {args.max_frames}")
+    if args.fps is not None and not (args.fps > 0 and math.isfinite(args.fps)):
+        raise InputError(f"--fps must be a positive number of frames per second, got {args.fps}")
+    if args.ray:
+        from .raytools import ray_init
+
+        ray_init(args.ray)
     rows = evaluate(cmd_run, [str(s) for s in args.sequences], args.out, run_options(args), args.ray,
                     progress=not args.quiet)
     for r in rows:

@@ -48,6 +48,7 @@ import hashlib
 import io as _io
 import itertools
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -1425,6 +1426,13 @@ def cmd_tune(args) -> int:
         raise InputError("lsdflow tune: name a pipeline (tracking, mapping, all) or --show FILE")
     if args.budget < 1:
         raise ParamError(f"--budget must be at least 1, got {args.budget}")
+    for flag, value, low in (("--frames", args.frames, 1), ("--repeats", args.repeats, 1),
+                             ("--check-items", args.check_items, 1), ("--seed", args.seed, 0),
+                             ("--max-frames", args.max_frames, 1)):
+        if value is not None and value < low:
+            raise ParamError(f"{flag} must be at least {low}, got {value}")
+    if args.time_limit is not None and not (args.time_limit > 0 and math.isfinite(args.time_limit)):
+        raise ParamError(f"--time-limit must be a number of seconds > 0, got {args.time_limit}")
     restrict = parse_space(args.space)
     pipelines = PIPELINES if args.pipeline == "all" else (args.pipeline,)
     known = {n for p in pipelines for n in table_of(p).params}

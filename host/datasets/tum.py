@@ -73,8 +73,8 @@ def _check_increasing(path: Path, stamps: np.ndarray, numbers: list[int]) -> Non
     if bad.size:
         i = int(bad[0])
         raise InputError(
-            f"{path} line {numbers[i + 1]}: timestamps must increase, but {stamps[i + 1]!r} "
-            f"follows {stamps[i]!r} (line {numbers[i]})"
+            f"{path} line {numbers[i + 1]}: timestamps must increase, but "
+            f"{float(stamps[i + 1])!r} follows {float(stamps[i])!r} (line {numbers[i]})"
         )
 
 

@@ -405,3 +405,69 @@ def test_help_and_version_still_exit_0(capfd):
             main(argv)
         assert exc.value.code == 0
     assert "usage: lsdflow" in capfd.readouterr().out
+
+
+# ------------------------------------------------ bench, tune, eval: values of the wrong range ----
+@pytest.mark.parametrize("argv,needle", [
+    (["bench", "--what", "tracking", "{seq}", "--reference-frames", "-1"], "--reference-frames"),
+    (["tune", "tracking", "{seq}", "--repeats", "0"], "--repeats"),
+    (["tune", "tracking", "{seq}", "--frames", "0"], "--frames"),
+    (["tune", "mapping", "{seq}", "--check-items", "0"], "--check-items"),
+    (["tune", "tracking", "{seq}", "--seed", "-1"], "--seed"),
+    (["tune", "tracking", "{seq}", "--time-limit", "-5"], "--time-limit"),
+    (["tune", "tracking", "{seq}", "--time-limit", "nan"], "--time-limit"),
+    (["eval", "{seq}", "--out", "{out}", "--max-frames", "0"], "--max-frames"),
+    (["eval", "{seq}", "--out", "{out}", "--fps", "-2"], "--fps"),
+    (["eval", "{seq}", "--out", "{out}", "--ray", "no-port-here"], "expected HOST:PORT"),
+    (["eval", "{seq}", "--out", "{out}", "--ray", "127.0.0.1:1"], "cannot connect"),
+], ids=lambda v: " ".join(v) if isinstance(v, list) else None)
+def test_bench_tune_eval_refuse_a_value_out_of_range(small, tmp_path, capfd, argv, needle):
+    """Each used to run (clamped or ignored), hang (an unreachable Ray address: Ray retries for
+    minutes), or trace back; now refused before any work, nothing written."""
+    out = tmp_path / "out"
+    argv = [a.format(seq=small, out=out) for a in argv]
+    if argv[0] == "tune":
+        argv += ["--out", str(tmp_path / "sweep.json"), "--no-tuning-file"]
+    assert_clean_error(main(argv), capfd, out, needle)
+    assert os.listdir(tmp_path) == []
+
+
+# ------------------------------------------------------------------ sequence files, from run ----
+def _edit(path: Path, edit) -> None:
+    path.write_text(edit(path.read_text()))
+
+
+@pytest.mark.parametrize("case,edit,needle", [
+    ("camera-nan", lambda d: _edit(d / "camera.txt", lambda t: "nan" + t[t.index(" "):]),
+     "camera.txt line 1: field fx/w is not finite: 'nan'"),
+    ("rgb-not-increasing", lambda d: _edit(d / "rgb.txt", lambda t: "\n".join(
+        (lambda ls, i: ls[:i[0]] + [ls[i[1]], ls[i[0]]] + ls[i[1] + 1:])(
+            t.splitlines(), [k for k, ln in enumerate(t.splitlines()) if not ln.startswith("#")][:2]))
+        + "\n"), "timestamps must increase, but 1000000000.0 follows 1000000000.033333"),
+])
+def test_broken_sequence_file_from_run(small, tmp_path, capfd, case, edit, needle):
+    seq, out = copy_seq(small, tmp_path / "s"), tmp_path / "out"
+    edit(seq)
+    line = assert_clean_error(run(seq, out), capfd, out, needle)
+    assert "np.float64" not in line
+
+
+def test_reader_layout_errors_from_run(tmp_path, capfd):
+    """A EuRoC sensor.yaml without a key, a KITTI calib.txt without P0, a times.txt that goes
+    back: one line each from the command line (the readers' own tests check the messages)."""
+    from reader_data import write_euroc, write_folder, write_kitti
+
+    euroc = write_euroc(tmp_path / "euroc")
+    euroc = euroc[0] if isinstance(euroc, tuple) else euroc
+    yaml = next(euroc.rglob("sensor.yaml"))
+    _edit(yaml, lambda t: "\n".join(ln for ln in t.splitlines() if not ln.startswith("intrinsics")))
+    kitti = write_kitti(tmp_path / "kitti")
+    kitti = kitti[0] if isinstance(kitti, tuple) else kitti
+    calib = next(kitti.rglob("calib.txt"))
+    _edit(calib, lambda t: "\n".join(ln for ln in t.splitlines() if not ln.startswith("P0")))
+    folder = write_folder(tmp_path / "folder", times=True)
+    _edit(folder / "times.txt", lambda t: "\n".join(t.splitlines()[::-1]))
+    for seq, needle in [(euroc, "field 'intrinsics' is missing"), (calib.parent, "no line 'P0: ...'"),
+                        (folder, "times.txt line 2: timestamps must increase")]:
+        out = tmp_path / "out"
+        assert_clean_error(run(seq, out), capfd, out, needle)
