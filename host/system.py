@@ -190,9 +190,13 @@ class TrackerPoses:
         (with the tracker's ``affine`` setting) is relative to ``kf`` and starts from the last
         frame's on the same keyframe, from (1, 0) on another (docs/photometric.md)."""
         ref = kf.reference      # one reference per frame: the mapping thread may replace it
-        kf_id, ab = self._affine
-        out = self.tracker.track(DeviceEvaluator(self.tracking, ref, pyramid), prior,
-                                 ab if kf_id == kf.id else (1.0, 0.0))
+        ev = DeviceEvaluator(self.tracking, ref, pyramid)
+        settings = getattr(self.tracker, "s", None)
+        if settings is not None and settings.affine:
+            kf_id, ab = self._affine
+            out = self.tracker.track(ev, prior, ab if kf_id == kf.id else (1.0, 0.0))
+        else:   # (a tracker without the model keeps the two-argument call)
+            out = self.tracker.track(ev, prior)
         if not out.diverged:
             self._affine = (kf.id, out.affine)
         return PoseEstimate(out.frame_to_keyframe, out.diverged, out.good, out.good_flags, out.usage,
