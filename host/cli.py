@@ -327,8 +327,10 @@ def _demo_loop_line(result: dict, frames: int) -> str:
 
 def cmd_demo(args) -> int:
     from .datasets import open_sequence
-    from .synth import render_sequence
+    from .synth import CLI_FLAGS, check_render_options, render_sequence
 
+    check_render_options(frames=args.frames, motion="loop", width=DEMO_SIZE[0],
+                         height=DEMO_SIZE[1], fps=DEMO_FPS, names=CLI_FLAGS)
     seq_dir = args.out / "sequence"
     if not (seq_dir / "rgb.txt").is_file():
         print(f"rendering {args.frames} synthetic frames into {seq_dir} ...", file=sys.stderr)

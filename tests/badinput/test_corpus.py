@@ -471,3 +471,12 @@ def test_reader_layout_errors_from_run(tmp_path, capfd):
                         (folder, "times.txt line 2: timestamps must increase")]:
         out = tmp_path / "out"
         assert_clean_error(run(seq, out), capfd, out, needle)
+
+
+@pytest.mark.parametrize("frames", ["0", "-5", "100001"])
+def test_demo_frames_out_of_range_is_refused_before_rendering(tmp_path, capfd, frames):
+    """The demo printed 'rendering 0 synthetic frames ...' before synth's error."""
+    out = tmp_path / "demo"
+    assert_clean_error(main(["demo", "--out", str(out), "--frames", frames]), capfd, None,
+                       "--frames must be an integer from 1 to 100000")
+    assert not out.exists()
