@@ -35,6 +35,7 @@ from lsdflow.camera import (
 )
 from lsdflow.datasets.associate import MAX_DT, partners, poses_at
 from lsdflow.datasets.frame import Frame, make_frame
+from lsdflow.datasets.groundtruth_files import read_tum
 from lsdflow.datasets.sequence import FrameSequence, existing_path, parse_number
 from lsdflow.errors import CalibrationError, InputError
 from lsdflow.imageio import read_image
@@ -208,32 +209,11 @@ class TumRgbdSequence(FrameSequence):
         if self._gt is None:
             if not self.has_groundtruth:
                 raise InputError(f"{self.path} has no groundtruth.txt")
-            stamps, rows, numbers = _read_list(self._gt_file, 7, "timestamp tx ty tz qx qy qz qw")
-            try:
-                poses = np.array(rows, dtype=np.float64).reshape(-1, 7)
-            except ValueError:
-                bad = next(k for k, r in enumerate(rows) if not _all_float(r))
-                raise InputError(
-                    f"{self._gt_file} line {numbers[bad]}: non-numeric pose {' '.join(rows[bad])!r}"
-                ) from None
-            bad = np.flatnonzero(~np.all(np.isfinite(poses), axis=1)
-                                 | ~(np.linalg.norm(poses[:, 3:7], axis=1) > 1e-6))
-            if len(bad):
-                raise InputError(f"{self._gt_file} line {numbers[bad[0]]}: a non-finite value or a "
-                                 "quaternion of zero length (no rotation)")
-            order = np.argsort(stamps, kind="stable")
-            self._gt = (stamps[order], poses[order])
+            # the one TUM trajectory parser (also behind --groundtruth): sorted by time
+            self._gt = read_tum(self._gt_file)
         return self._gt[0].copy(), self._gt[1].copy()
 
     def groundtruth_for(self, stamps: np.ndarray, max_dt: float = MAX_DT) -> np.ndarray:
         """The ground-truth pose associated with each stamp ``(N, 7)`` (the closest one, by
         :mod:`lsdflow.datasets.associate`); NaN rows where none is within ``max_dt``."""
         return poses_at(stamps, *self.groundtruth(), max_dt)
-
-
-def _all_float(tokens: list[str]) -> bool:
-    try:
-        [float(t) for t in tokens]
-    except ValueError:
-        return False
-    return True
