@@ -306,3 +306,44 @@ def test_affine_model_off_is_bit_identical_to_the_plain_tracker(rt, camera, keyf
     assert trans < 1.5 * max_trans and rot < 1.5 * max_rot, f"{trans * 1e3:.3f} mm, {rot:.5f} deg"
     assert 0.9 < on.affine[0] <= 1.0 and abs(on.affine[0] * 128 + on.affine[1] - 128) < 1.5, \
         on.affine
+
+
+# ------------------------------------------------------------- end to end, jittered render ----
+#: frames of the jittered render (320x240, xyz motion, exposure jitter 0.2, seed 1)
+JITTER_FRAMES = 16
+
+
+@pytest.fixture(scope="module")
+def jittered(tmp_path_factory):
+    from lsdflow.datasets import open_sequence
+
+    path = synth.render_sequence(tmp_path_factory.mktemp("jitter") / "xyz", frames=JITTER_FRAMES,
+                                 motion="xyz", seed=1, width=320, height=240,
+                                 exposure_jitter=0.2)
+    return open_sequence(path)
+
+
+def _vo_ate(rt, seq, affine: bool) -> float:
+    from lsdflow.evaluate import evaluate_trajectory
+    from lsdflow.system import build_system
+
+    system = build_system(rt, seq.camera, pose_source="track", backend=False, affine=affine)
+    for i in range(len(seq)):
+        system.process(seq[i])
+    system.close()
+    recs = system.records
+    assert not any(r.lost for r in recs)
+    stamps = np.array([r.timestamp for r in recs])
+    poses = np.array([[*r.scaled_pose.t, *r.scaled_pose.to_se3().to_tum()[3:]] for r in recs])
+    return float(evaluate_trajectory(stamps, poses, stamps, seq.groundtruth_for(stamps),
+                                     align="sim3")["ate_rmse"])
+
+
+def test_affine_model_lowers_the_error_on_a_jittered_render(rt, jittered):
+    """Monocular VO (tracking, mapping with the stereo match, keyframes) on a render whose every
+    frame has its own gain exp(N(0, 0.2)) and offset N(0, 0.8): the model lowers the ATE.
+    Measured 7.73 mm with it, 18.93 mm without (2026-12-17, AMD EPYC, PoCL 3.0, ratio 0.41);
+    held to a ratio of 0.5 (a model that did nothing would give 1)."""
+    off = _vo_ate(rt, jittered, False)
+    on = _vo_ate(rt, jittered, True)
+    assert on < 0.5 * off, f"ATE with the model {on * 1e3:.2f} mm, without {off * 1e3:.2f} mm"
