@@ -476,6 +476,7 @@ class SlamSystem:
         self._reloc_cursor = 0
         #: real-time mode: the candidate search in its own thread (None: part of the frame)
         self.relocaliser: BackgroundRelocaliser | None = None
+        self._search_failed = True
 
     # --- views --------------------------------------------------------------------------------
     @property
@@ -589,14 +590,18 @@ class SlamSystem:
 
         Real-time mode (:attr:`relocaliser`): the search runs in the background; this frame is
         handed to it when it is free, and the answer, when there is one, is for the frame it
-        searched (an earlier one)."""
+        searched (an earlier one). ``self._search_failed`` tells :meth:`_lost` whether a search
+        has answered that nothing tracks (only then may dataset depth re-initialise a keyframe at
+        the kept pose: not while the answer may still be a known keyframe)."""
         if self.relocaliser is None:
             found = best_relocalisation(self.tracker, self.tracking, pyramid,
                                         self._relocalisation_candidates())
+            self._search_failed = found is None
             return None if found is None else (*found, frame.index)
         answer = self.relocaliser.take()
         if answer is not None and answer[1] is not None:
             return (*answer[1], answer[0])
+        self._search_failed = answer is not None
         self.relocaliser.submit(frame.index, pyramid, self._relocalisation_candidates())
         return None
 
@@ -719,7 +724,7 @@ class SlamSystem:
             if found is None:
                 rec = FrameRecord(frame.index, frame.timestamp, kf.id, lost=True, track_ms=ms,
                                   pyramid_ms=pyr_ms, keypoints=kf.keypoints)
-                return self._lost(frame, pyramid, rec, last)
+                return self._lost(frame, pyramid, rec, last, reinit=self._search_failed)
             rkf, _, out, searched = found
             self.relocalisations.append({"frame": frame.index, "keyframe": rkf.id, "ms": ms,
                                          "searched_frame": searched})
@@ -770,11 +775,12 @@ class SlamSystem:
             store.add_frame(frame.index, frame.timestamp, kf.id, frame_to_kf)
         return self._record(rec)
 
-    def _lost(self, frame, pyramid, rec: FrameRecord, last) -> FrameRecord:
+    def _lost(self, frame, pyramid, rec: FrameRecord, last, reinit: bool = True) -> FrameRecord:
         """A lost frame: one pose line (the last pose), flagged lost; with dataset depth and no
-        relocalisation a keyframe is re-initialised from the frame's own depth."""
+        relocalisation (``reinit``) a keyframe is re-initialised from the frame's own depth."""
         self._tracking_lost = True
-        new = self.depth_source.on_lost(frame, pyramid, self.store.world_pose(last))
+        new = (self.depth_source.on_lost(frame, pyramid, self.store.world_pose(last)) if reinit
+               else None)
         if new is not None:
             self._new_keyframe(new)
             self.store.add_frame(frame.index, frame.timestamp, new.id, None, lost=True)
