@@ -61,7 +61,7 @@ def depth_trace(epl: np.ndarray, matches: np.ndarray, u) -> dict[str, np.ndarray
     bx, by = m["bx"].astype(f32), m["by"].astype(f32)
     with np.errstate(all="ignore"):
         # 1, 2
-        not_found = E > f32(4 * C.MAX_ERROR_STEREO)
+        not_found = E > f32(C.MAX_ERROR_STEREO_PRE_FAC * C.MAX_ERROR_STEREO)
         di = m["i_best"].astype(np.int64) - m["i_second"]
         failed = (np.abs(di) > 1) & (f32(C.MIN_DISTANCE_ERROR_STEREO) * E > m["err_second"])
         # 3: sub-pixel refinement
@@ -82,7 +82,8 @@ def depth_trace(epl: np.ndarray, matches: np.ndarray, u) -> dict[str, np.ndarray
                               E)).astype(f32)
         did = pre | post
         # 4
-        not_found_sub = E > f32(C.MAX_ERROR_STEREO) + np.sqrt(e["grad_along"]) * f32(20)
+        not_found_sub = E > (f32(C.MAX_ERROR_STEREO)
+                             + np.sqrt(e["grad_along"]) * f32(C.MAX_ERROR_STEREO_GRAD_FAC))
         # 5: inverse depth along the dominant axis of the line (q2 = 1)
         q0 = f32(u["fxi"]) * xs.astype(f32) + f32(u["cxi"])
         q1 = f32(u["fyi"]) * ys.astype(f32) + f32(u["cyi"])
@@ -103,12 +104,14 @@ def depth_trace(epl: np.ndarray, matches: np.ndarray, u) -> dict[str, np.ndarray
         rho = np.where(horizontal, rho_x, rho_y).astype(f32)
         alpha = np.where(horizontal, alpha_x, alpha_y).astype(f32)
         # 6: observation variance
-        photo = f32(4 * C.CAMERA_PIXEL_NOISE2) / (e["grad_along"] + f32(C.DIVISION_EPS))
-        tau = f32(0.25) * (f32(1) + f32(u["tracking_residual"]))
+        photo = (f32(C.PHOTO_DISPARITY_FAC * C.CAMERA_PIXEL_NOISE2)
+                 / (e["grad_along"] + f32(C.DIVISION_EPS)))
+        tau = f32(C.GEO_DISPARITY_TAU_FAC) * (f32(1) + f32(u["tracking_residual"]))
         gix, giy = f32(0.5) * e["gx"], f32(0.5) * e["gy"]
         geo = (gix * e["epx"] + giy * e["epy"]) + f32(C.DIVISION_EPS)
         geo = ((tau * tau) * (gix * gix + giy * giy)) / (geo * geo)
-        disc = np.where(did, f32(0.05), f32(0.5)).astype(f32)
+        disc = np.where(did, f32(C.DISCRETIZATION_VAR_SUBPIXEL),
+                        f32(C.DISCRETIZATION_VAR)).astype(f32)
         lam = e["lambda"]
         var_obs = ((alpha * alpha) * (((disc * lam) * lam + geo) + photo)).astype(f32)
     stop = np.select([not_found, failed, not_found_sub], [STOP_NOT_FOUND, STOP_FAILED,

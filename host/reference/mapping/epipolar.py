@@ -19,8 +19,8 @@ from ...mapping.types import MAP_JOB, POINT
 
 f32 = np.float32
 
-#: the largest inverse depth searched, 1 / MIN_DEPTH = 20 (the kernel's literal 20.0f)
-MAX_IDEPTH = f32(1.0 / C.MIN_DEPTH)
+#: the largest inverse depth searched, 1 / MIN_DEPTH = 20 (the kernel's LSD_MAX_IDEPTH_SEARCH)
+MAX_IDEPTH = f32(C.MAX_IDEPTH_SEARCH)
 
 # --- causes (the trace) ------------------------------------------------------------------------
 CAUSE_NONE = 0            #: no stereo attempted (CODE_NONE)
@@ -153,7 +153,7 @@ def _epipolar(c: np.ndarray, u: np.void, cache: np.ndarray, H: int, W: int):
     wb, hb = f32(W - 2), f32(H - 2)
     fail((first_x <= 0) | (first_x >= wb) | (first_y <= 0) | (first_y >= hb)
          | (last_x <= 0) | (last_x >= wb) | (last_y <= 0) | (last_y >= hb), OOB_SAMPLES)
-    fail(~((lam > f32(0.7)) & (lam < f32(1.4))), OOB_LAMBDA)
+    fail(~((lam > f32(C.MIN_EPL_LAMBDA)) & (lam < f32(C.MAX_EPL_LAMBDA))), OOB_LAMBDA)
 
     # 5. keyframe samples K_-2 .. K_+2
     ex1, ey1 = epx * lam, epy * lam
@@ -167,8 +167,8 @@ def _epipolar(c: np.ndarray, u: np.void, cache: np.ndarray, H: int, W: int):
 
     # 6. near and far end
     pc2 = pinf2 + p["kt2"] * mx
-    moved = pc2 < f32(0.001)
-    mx = np.where(moved, (f32(0.001) - pinf2) / p["kt2"], mx)
+    moved = pc2 < f32(C.MIN_EPL_POINT_DEPTH)
+    mx = np.where(moved, (f32(C.MIN_EPL_POINT_DEPTH) - pinf2) / p["kt2"], mx)
     trace["close_moved"] = moved
     pc0 = pinf0 + p["kt0"] * mx
     pc1 = pinf1 + p["kt1"] * mx
@@ -177,7 +177,7 @@ def _epipolar(c: np.ndarray, u: np.void, cache: np.ndarray, H: int, W: int):
     pf0 = pinf0 + p["kt0"] * mn
     pf1 = pinf1 + p["kt1"] * mn
     pf2 = pinf2 + p["kt2"] * mn
-    fail(pf2 < f32(0.001), OOB_FAR_BEHIND)
+    fail(pf2 < f32(C.MIN_EPL_POINT_DEPTH), OOB_FAR_BEHIND)
     fail(mx < mn, OOB_MAX_LT_MIN)
     pfx, pfy = pf0 / pf2, pf1 / pf2
     fail(np.isnan(pfx + pcx), ARITH_NAN)
@@ -224,7 +224,7 @@ def _epipolar(c: np.ndarray, u: np.void, cache: np.ndarray, H: int, W: int):
     new_length = np.sqrt(fx * fx + fy * fy)
     still_out = outside(pcx, pcy)
     fail(close_out & still_out, OOB_CLOSE_OUT)
-    fail(close_out & (new_length < f32(8)), OOB_CLOSE_SHORT)
+    fail(close_out & (new_length < f32(C.MIN_EPL_LENGTH_CLIPPED)), OOB_CLOSE_SHORT)
 
     # 9. scan length (positions computed, not accumulated)
     neg_x, neg_y = incx < 0, incy < 0

@@ -27,8 +27,8 @@ def unzero(v: np.ndarray) -> np.ndarray:
 
 def skip_increment_base(u) -> np.float32:
     """max(3, frames_tracked / (frames_mapped + 5)) in float32, once per update."""
-    inc = f32(u["frames_tracked"]) / (f32(u["frames_mapped"]) + f32(5))
-    return f32(3) if inc < f32(3) else f32(inc)
+    inc = f32(u["frames_tracked"]) / (f32(u["frames_mapped"]) + f32(C.SKIP_MAPPED_OFFSET))
+    return f32(C.SKIP_INC_MIN) if inc < f32(C.SKIP_INC_MIN) else f32(inc)
 
 
 def map_integrate(obs: np.ndarray, u) -> np.ndarray:
@@ -68,11 +68,13 @@ def map_integrate(obs: np.ndarray, u) -> np.ndarray:
         idv = idv * w
         var_fused = np.where(idv < h["var"], idv, h["var"])
         inc5 = h["validity"] + C.VALIDITY_COUNTER_INC
-        cap = f32(C.VALIDITY_COUNTER_MAX) + (obs["maxgrad"] * f32(C.VALIDITY_COUNTER_MAX_VARIABLE)) / f32(255)
+        cap = f32(C.VALIDITY_COUNTER_MAX) + ((obs["maxgrad"] * f32(C.VALIDITY_COUNTER_MAX_VARIABLE))
+                                             / f32(C.VALIDITY_COUNTER_GRAD_NORM))
         validity_fused = np.where(inc5.astype(f32) > cap, _trunc_int(cap), inc5)
-        parity = np.fmod(_trunc_int(epl * f32(10000)), 2).astype(f32)  # C's % (sign of the dividend)
+        # C's % (the sign of the dividend)
+        parity = np.fmod(_trunc_int(epl * f32(C.SKIP_PARITY_SCALE)), 2).astype(f32)
         inc = skip_increment_base(u) + parity
-        inc = np.where(epl < f32(1.5), inc * f32(3), inc)
+        inc = np.where(epl < f32(C.SKIP_SHORT_EPL_LENGTH), inc * f32(C.SKIP_SHORT_EPL_FAC), inc)
         next_fused = np.where(epl < f32(C.MIN_EPL_LENGTH_CROP), f32(u["ref_id"]) + inc, h["next_stereo"])
         u_op = np.where(no_line, K.OP["update_epl"],
                         np.where(failed, K.OP["update_oob"] + (K.CODE_OOB - code),

@@ -97,7 +97,8 @@ def propagation_predictions(records: np.ndarray, old_image: np.ndarray, new_imag
         nid = f32(1) / p[2]
         un = (p[0] * nid) * g("fx") + g("cx")
         vn = (p[1] * nid) * g("fy") + g("cy")
-        keep = (un > f32(2.1)) & (vn > f32(2.1)) & (un < f32(w) - f32(3.1)) & (vn < f32(h) - f32(3.1))
+        lo, hi = f32(C.PROPAGATE_BORDER_LO), f32(C.PROPAGATE_BORDER_HI)
+        keep = (un > lo) & (vn > lo) & (un < f32(w) - hi) & (vn < f32(h) - hi)
     if counts is not None:
         counts["sources"] = counts.get("sources", 0) + len(src)
         counts["out_of_bounds"] = counts.get("out_of_bounds", 0) + int(np.count_nonzero(~keep))
