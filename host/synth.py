@@ -68,7 +68,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from lsdflow.errors import InputError
-from lsdflow.io import write_image, write_text
+from lsdflow.io import _terminate_raises, write_image, write_text
 from lsdflow.lie import rot_to_quat
 
 #: Valid ``motion`` names for :func:`trajectory` and :func:`render_sequence`.
@@ -870,6 +870,7 @@ def render_sequence(outdir: str | os.PathLike, frames: int = 30, motion: str = "
         tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.", suffix=".tmp", dir=outdir.parent))
     except OSError as exc:
         raise InputError(f"cannot write {outdir}: {exc.strerror or exc}") from None
+    restore = _terminate_raises()  # SIGTERM (kill, timeout) also removes the temporary folder
     try:
         scene = _shared_scene(seed)
         camera = default_camera(width, height)
@@ -910,6 +911,8 @@ def render_sequence(outdir: str | os.PathLike, frames: int = 30, motion: str = "
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        restore()
     return outdir
 
 

@@ -425,6 +425,19 @@ def test_interrupted_sequence_leaves_nothing_behind(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []
 
 
+def test_terminated_render_leaves_nothing_behind(tmp_path: Path) -> None:
+    """SIGTERM (kill, timeout) while rendering: the temporary folder goes, the handler is back."""
+    import os
+    import signal
+
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(SystemExit):
+        synth.render_sequence(tmp_path / "seq", frames=3, width=32, height=32,
+                              progress=lambda i, n: os.kill(os.getpid(), signal.SIGTERM))
+    assert list(tmp_path.iterdir()) == []
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
 def test_sequence_refuses_a_non_empty_folder_unless_overwriting(tmp_path: Path) -> None:
     out = tmp_path / "seq"
     out.mkdir()
