@@ -58,24 +58,63 @@ REACT_INVALID_VAR, REACT_BLACKLISTED_VAR = -1.0, -2.0
 
 @dataclass(eq=False)
 class ReactivationData:
-    """What a finished keyframe keeps for re-activation (facts 8.5 step 4), per level-0 pixel
-    (h, w): the raw inverse depth and variance and the validity counter of its hypothesis; an
-    invalid pixel has variance -1 (:data:`REACT_INVALID_VAR`), or -2 if it was blacklisted."""
+    """What a finished keyframe keeps for re-activation (facts 8.5 step 4), per level-0 pixel:
+    the raw inverse depth and variance and the validity counter of its hypothesis; an invalid
+    pixel has variance -1 (:data:`REACT_INVALID_VAR`), or -2 if it was blacklisted. Kept sparse:
+    a bit per pixel says which are kept (those with a hypothesis or a blacklist mark) and their
+    9 bytes follow in pixel order, so a semi-dense map costs its share of the image; the dense
+    (h, w) arrays are made on demand (:attr:`idepth`, :attr:`var`, :attr:`validity`)."""
 
-    idepth: np.ndarray                #: float32, raw (not the smoothed value)
-    var: np.ndarray                   #: float32, raw; -1 / -2 where invalid
-    validity: np.ndarray              #: uint8 validity counter
+    shape: tuple                      #: (h, w)
+    kept: np.ndarray                  #: np.packbits of the (h * w,) mask of the pixels kept
+    idepth_at: np.ndarray             #: float32 raw inverse depth there (0 where blacklisted)
+    var_at: np.ndarray                #: float32 raw variance there (-2 where blacklisted)
+    validity_at: np.ndarray           #: uint8 validity counter there
 
     @classmethod
     def from_records(cls, records: np.ndarray) -> "ReactivationData":
         """From the map's records (MAP_RECORD, as :meth:`DepthMap.host_records` reads them) after
         finalisation."""
         valid = records["valid"] != 0
-        invalid_var = np.where(records["blacklisted"] < -1, np.float32(REACT_BLACKLISTED_VAR),
-                               np.float32(REACT_INVALID_VAR))
-        return cls(np.where(valid, records["idepth"], np.float32(0)).astype(np.float32),
-                   np.where(valid, records["var"], invalid_var).astype(np.float32),
-                   np.where(valid, records["validity"], 0).astype(np.uint8))
+        var = np.where(valid, records["var"],
+                       np.where(records["blacklisted"] < -1, np.float32(REACT_BLACKLISTED_VAR),
+                                np.float32(REACT_INVALID_VAR))).astype(np.float32)
+        mask = (var != np.float32(REACT_INVALID_VAR)).ravel()
+        index = np.flatnonzero(mask)
+        idepth = np.where(valid, records["idepth"], np.float32(0)).astype(np.float32)
+        validity = np.where(valid, records["validity"], 0).astype(np.uint8)
+        return cls(records.shape, np.packbits(mask), idepth.ravel()[index], var.ravel()[index],
+                   validity.ravel()[index])
+
+    @property
+    def index(self) -> np.ndarray:
+        """Flat indices of the pixels kept, in order."""
+        n = int(np.prod(self.shape))
+        return np.flatnonzero(np.unpackbits(self.kept, count=n))
+
+    def _dense(self, values: np.ndarray, fill, dtype) -> np.ndarray:
+        out = np.full(self.shape, fill, dtype)
+        out.ravel()[self.index] = values
+        return out
+
+    @property
+    def idepth(self) -> np.ndarray:
+        """(h, w) float32 raw inverse depth, 0 where invalid."""
+        return self._dense(self.idepth_at, 0, np.float32)
+
+    @property
+    def var(self) -> np.ndarray:
+        """(h, w) float32 raw variance, -1 where invalid, -2 where blacklisted."""
+        return self._dense(self.var_at, REACT_INVALID_VAR, np.float32)
+
+    @property
+    def validity(self) -> np.ndarray:
+        """(h, w) uint8 validity counter, 0 where invalid."""
+        return self._dense(self.validity_at, 0, np.uint8)
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in (self.kept, self.idepth_at, self.var_at, self.validity_at))
 
 
 def reactivated_records(data: ReactivationData) -> np.ndarray:
@@ -83,13 +122,14 @@ def reactivated_records(data: ReactivationData) -> np.ndarray:
     hypothesis with the stored raw inverse depth, variance and validity (blacklist 0, next stereo
     frame 0, smoothed values -1 until the next regularisation); a stored -2 becomes an invalid
     pixel with blacklisted -2, every other pixel is invalid with blacklisted 0."""
-    ok = data.var > 0
-    rec = np.zeros(data.var.shape, MAP_RECORD)
+    var = data.var
+    ok = var > 0
+    rec = np.zeros(var.shape, MAP_RECORD)
     rec["valid"] = ok
-    rec["blacklisted"] = np.where(data.var == np.float32(REACT_BLACKLISTED_VAR), -2, 0)
+    rec["blacklisted"] = np.where(var == np.float32(REACT_BLACKLISTED_VAR), -2, 0)
     rec["validity"] = np.where(ok, data.validity, 0)
     rec["idepth"] = np.where(ok, data.idepth, np.float32(0))
-    rec["var"] = np.where(ok, data.var, np.float32(0))
+    rec["var"] = np.where(ok, var, np.float32(0))
     rec["sidepth"] = np.where(ok, np.float32(-1), np.float32(0))
     rec["svar"] = np.where(ok, np.float32(-1), np.float32(0))
     return rec

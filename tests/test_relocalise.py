@@ -213,9 +213,10 @@ def test_reactivation_data_round_trip_as_facts_8_5_and_8_6():
     rec["var"] = [[0.01, 0.2, 0.3], [0.1, 1e-4, 0.5]]
     rec["sidepth"], rec["svar"], rec["next_stereo"] = 0.6, 0.02, 17.0
     data = ReactivationData.from_records(rec)
-    np.testing.assert_array_equal(data.var, np.float32([[0.01, 0.2, REACT_BLACKLISTED_VAR],
-                                                        [REACT_INVALID_VAR, 1e-4, REACT_INVALID_VAR]]))
+    bl, inv = REACT_BLACKLISTED_VAR, REACT_INVALID_VAR
+    np.testing.assert_array_equal(data.var, np.float32([[0.01, 0.2, bl], [inv, 1e-4, inv]]))
     assert data.validity.tolist() == [[20, 7, 0], [0, 255, 0]]
+    assert data.index.tolist() == [0, 1, 2, 4], "kept sparse: hypotheses and blacklist marks"
     out = reactivated_records(data)
     assert out["valid"].tolist() == [[1, 1, 0], [0, 1, 0]]
     assert out["blacklisted"].tolist() == [[0, 0, -2], [0, 0, 0]]
