@@ -16,6 +16,7 @@ import contextlib
 import os
 import sys
 import tempfile
+import threading
 from pathlib import Path
 from typing import Iterator
 
@@ -24,13 +25,20 @@ import numpy as np
 
 
 
+#: Held while file descriptor 2 is captured, and by lsdflow's writers to stderr that run while
+#: another thread may be capturing (the progress bar, redrawn by the tracking thread while the
+#: reader thread decodes the next PNG): a line written inside the capture window would be taken
+#: for the decoder's complaint (a good image reported unreadable) and lost. Re-entrant.
+STDERR_LOCK = threading.RLock()
+
+
 @contextlib.contextmanager
 def captured_stderr() -> Iterator[list[str]]:
     """Capture what native code writes to file descriptor 2 in the body; yields a list that
-    holds the captured text afterwards."""
+    holds the captured text afterwards. Holds :data:`STDERR_LOCK` throughout."""
     out: list[str] = []
     fd = 2  # C's stderr, whatever Python's sys.stderr is at the moment
-    with tempfile.TemporaryFile() as tmp:
+    with STDERR_LOCK, tempfile.TemporaryFile() as tmp:
         with contextlib.suppress(Exception):
             sys.stderr.flush()
         saved = os.dup(fd)

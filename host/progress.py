@@ -4,6 +4,8 @@ from __future__ import annotations
 import sys
 import time
 
+from .imageio import STDERR_LOCK
+
 
 class Progress:
     def __init__(self, total: int, label: str, stream=None, enabled: bool = True):
@@ -30,16 +32,19 @@ class Progress:
             bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
             line = (f"\r{self.label} [{bar}] {self.done}/{self.total} {rate:5.1f}/s "
                     f"eta {eta:4.0f}s {note}")
-            self.stream.write(line[:120].ljust(120) if len(line) < 120 else line[:120])
-            if self.done >= self.total:
-                self.stream.write("\n")
-            self.stream.flush()
+            with STDERR_LOCK:  # not inside another thread's capture of fd 2 (imageio)
+                self.stream.write(line[:120].ljust(120) if len(line) < 120 else line[:120])
+                if self.done >= self.total:
+                    self.stream.write("\n")
+                self.stream.flush()
         elif self.done >= self.total or now - self._last_line > 5.0:
             self._last_line = now
-            self.stream.write(f"{self.label}: {self.done}/{self.total} ({rate:.1f}/s) {note}\n")
-            self.stream.flush()
+            with STDERR_LOCK:
+                self.stream.write(f"{self.label}: {self.done}/{self.total} ({rate:.1f}/s) {note}\n")
+                self.stream.flush()
 
     def close(self) -> None:
         if self.enabled and self.tty and self.done < self.total:
-            self.stream.write("\n")
-            self.stream.flush()
+            with STDERR_LOCK:
+                self.stream.write("\n")
+                self.stream.flush()

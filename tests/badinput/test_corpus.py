@@ -480,3 +480,34 @@ def test_demo_frames_out_of_range_is_refused_before_rendering(tmp_path, capfd, f
     assert_clean_error(main(["demo", "--out", str(out), "--frames", frames]), capfd, None,
                        "--frames must be an integer from 1 to 100000")
     assert not out.exists()
+
+
+# ----------------------------------------------------- stderr capture against other writers ----
+def test_progress_line_during_a_decode_does_not_make_a_good_image_unreadable(tmp_path, capfd,
+                                                                             monkeypatch):
+    """On a terminal, `lsdflow run` on fr1/xyz stopped at frame 3 with 'image ... is missing or
+    unreadable': the progress bar, redrawn by the tracking thread, was written while the reader
+    thread had fd 2 captured around a PNG decode, and was taken for libpng's complaint. The
+    decode here lets another thread write a progress line while it runs; that line must wait
+    for the capture to end (imageio.STDERR_LOCK), not land inside it."""
+    import threading
+
+    from lsdflow import imageio
+    from lsdflow.progress import Progress
+
+    good = tmp_path / "good.png"
+    cv2.imwrite(str(good), np.full((16, 16), 128, np.uint8))
+    real = cv2.imdecode
+    fd2 = open(2, "w", closefd=False)  # like sys.stderr outside pytest: file descriptor 2
+    writer = threading.Thread(target=lambda: Progress(1, "slam", stream=fd2).update(1))
+
+    def decode_while_another_thread_writes(buf, flags):
+        writer.start()
+        writer.join(timeout=0.5)  # blocked on the lock: the line comes after the capture
+        return real(buf, flags)
+
+    monkeypatch.setattr(imageio.cv2, "imdecode", decode_while_another_thread_writes)
+    img = imageio.read_image(good)
+    writer.join()
+    assert img is not None and int(img[0, 0]) == 128
+    assert "slam: 1/1" in capfd.readouterr().err  # written, once the capture was over
