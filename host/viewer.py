@@ -224,6 +224,7 @@ class RerunViewer:
         self._edges = -1
         self._pending: list = []                 #: keyframe items of skipped snapshots
         self._static()
+        _turbo()    # matplotlib's colour map, loaded here rather than in the first frame's log
         self._queue: queue.Queue = queue.Queue(maxsize=self.QUEUE_FRAMES)
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="lsdflow-viewer", daemon=True)

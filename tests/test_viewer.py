@@ -187,6 +187,32 @@ def test_a_logging_thread_behind_skips_frame_images_never_keyframes(seq, tmp_pat
     assert len(kf_ids) >= 2 and all(rows.get(f"/world/keyframes/{k}/points") for k in kf_ids)
 
 
+def test_viewer_spawns_rerun_and_streams_to_it(seq, tmp_path, monkeypatch):
+    rr = _rerun()
+    calls = []
+    monkeypatch.setattr(rr.RecordingStream, "spawn", lambda self, **kw: calls.append(kw))
+    assert main(["run", str(seq), "--out", str(tmp_path / "o"), "--quiet", "--max-frames", "3",
+                 "--viewer"]) == 0
+    assert len(calls) == 1      # the viewer was asked for once (here: not started, no GUI)
+    import json
+    v = json.loads((tmp_path / "o" / "stats.json").read_text())["run"]["viewer"]
+    assert v["mode"] == "spawn" and v["frames"] == 3
+
+
+def test_a_viewer_that_cannot_start_is_one_line(seq, tmp_path, monkeypatch, capfd):
+    rr = _rerun()
+
+    def fail(self, **kw):
+        raise RuntimeError("no display")
+
+    monkeypatch.setattr(rr.RecordingStream, "spawn", fail)
+    rc = main(["run", str(seq), "--out", str(tmp_path / "o"), "--quiet", "--viewer"])
+    err = capfd.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1
+    assert err[0].startswith("lsdflow: error: --viewer: cannot start the rerun viewer (no display)")
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
 def test_a_failing_run_leaves_no_recording(seq, tmp_path, monkeypatch, capfd):
     _rerun()
     import lsdflow.outputs
