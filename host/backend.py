@@ -83,6 +83,20 @@ def fork_runtime(rt: Runtime) -> Runtime:
     return r
 
 
+#: Which edges of an accepted reciprocal test enter the graph (Backend.edge_policy).
+EDGE_POLICIES = ("best", "both")
+
+
+def best_direction(edges):
+    """Of a test's two edges (the two directions' alignments of one keyframe pair, the same
+    images and depths), the one whose 7x7 information has the larger log-determinant: the
+    alignment on the reference with more (and better-weighted) points. Ties: the first."""
+    def logdet(e):
+        sign, val = np.linalg.slogdet(np.asarray(e.information, np.float64))
+        return val if sign > 0 else -math.inf
+    return max(edges, key=logdet)
+
+
 def sim3_defaults(tracking_params) -> dict:
     """The Sim(3) core's parameters when none are given: the tracking core's variant (its tuning
     file picks ``fused`` on PoCL's CPU drivers, where the emulated channels of ``dataflow`` are
@@ -157,9 +171,12 @@ class Backend:
                  fix_scale: bool = False, min_index: int = 1, threaded: bool = False,
                  appearance: bool = True, close_test: bool = True, tracking=None,
                  tracking_params=None, final_retrack: bool = True, overlap: bool = False,
-                 sim3_params=None):
+                 sim3_params=None, edge_policy: str = "best"):
         self.camera = camera
         self.final_retrack = final_retrack
+        if edge_policy not in EDGE_POLICIES:
+            raise ValueError(f"edge_policy must be one of {EDGE_POLICIES}, got {edge_policy!r}")
+        self.edge_policy = edge_policy
         self._closed = False
         self.compute_units, self.unroll = compute_units, unroll
         self.fix_scale = fix_scale
@@ -304,7 +321,7 @@ class Backend:
             view, self._views, self.graph.adjacency(), self._align(),
             track_se3=self._track_se3 if self.close_test else None, appearance_match=match,
             failures=self.failures, force_parent=True, min_index=self.min_index)
-        for e in res.edges:
+        for e in self._edges_of(res):
             e.add_to(self.graph)
         t1 = time.perf_counter()
         self.stats.search_ms.append((t1 - t0) * 1e3)
@@ -322,6 +339,20 @@ class Backend:
             "parent_fallback": res.parent_fallback, "ms": (t1 - t0) * 1e3})
         self._optimize()
         self.stats.busy_s += time.perf_counter() - t0
+
+    def _edges_of(self, res: SearchResult) -> list:
+        """The edges a search adds to the graph: with ``edge_policy == "both"`` both edges of
+        every accepted test (LSD-SLAM, facts 11.4); with ``"best"`` one per test, the direction
+        whose information has the larger log-determinant (see :func:`best_direction`)."""
+        if self.edge_policy == "both":
+            return list(res.edges)
+        out = []
+        for t in res.tests:
+            if t.accepted and t.edges:
+                out.append(best_direction(t.edges))
+        tested = {id(x) for t in res.tests for x in t.edges}
+        fallback = [e for e in res.edges if id(e) not in tested]   # the parent fallback edge
+        return out + fallback
 
     def retrack(self) -> int:
         """LSD-SLAM's re-tracking of old keyframes (facts 11.1: forceParent off, no appearance
@@ -344,7 +375,7 @@ class Backend:
                                    appearance_match=None, failures=self.failures,
                                    force_parent=False, min_index=self.min_index)
             self._searched_at[k] = view.cam_to_world
-            for e in res.edges:
+            for e in self._edges_of(res):
                 e.add_to(self.graph)
             self.stats.edges_tried += res.tried
             self.stats.edges_accepted += res.accepted

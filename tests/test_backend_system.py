@@ -25,9 +25,10 @@ from lsdflow.threads import run_lockstep
 
 FRAMES = 121
 #: monocular start-end gap (metres, after Sim(3) alignment to the ground truth): measured
-#: 21.7 mm with the loop closed (68 mm with min_index 1, no edge to keyframe 0; 81 mm without
-#: the back end) on 2026-12-17 (AMD EPYC, PoCL 3.0); bound 1.4x
-MONO_GAP_MAX_M = 0.030
+#: 20.9 mm with the loop closed and one edge per accepted test (21.7 mm with both directions'
+#: edges; 68 mm with min_index 1, no edge to keyframe 0; 81 mm without the back end) on
+#: 2026-12-17 (AMD EPYC, PoCL 3.0); bound 1.4x
+MONO_GAP_MAX_M = 0.029
 #: dataset depth: measured gap 0.63 mm, ATE 2.40 mm (0.094 % of 2.55 m); bounds ~1.4x
 RGBD_GAP_MAX_M = 0.0009
 RGBD_ATE_MAX_M = 0.0034

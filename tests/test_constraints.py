@@ -358,3 +358,29 @@ def test_keyframe_view_from_a_keyframe_and_mean_inverse_depth():
     assert v.mean_idepth == pytest.approx(0.74) and v.cam_to_world is kf.pose
     with pytest.raises(ValueError, match="no inverse-depth"):
         cs.mean_inverse_depth(np.full((2, 2), np.nan))
+
+
+def test_back_end_keeps_the_better_informed_direction_of_each_test():
+    """lsdflow.backend's edge policy "best": of an accepted test's two edges (the pair's two
+    alignments) only the one with the larger log-determinant of its information enters the
+    graph; "both" keeps LSD-SLAM's pair; a parent fallback edge (no test) is kept either way."""
+    from lsdflow.backend import Backend, best_direction
+
+    truth = _truth_pair()
+    new, parent = _kf(1, truth[1], parent=0), _kf(0, truth[0])
+    test, edges, _ = cs.parent_edges(FakeAligner(truth), new, parent)
+    weak, strong = edges[0], cs.EdgeProposal(edges[1].a, edges[1].b, edges[1].measurement,
+                                             edges[1].information * 1.5, edges[1].kind)
+    assert best_direction((weak, strong)) is strong
+    assert best_direction((strong, weak)) is strong
+    fallback = cs.EdgeProposal(2, 1, Sim3(), cs.PARENT_FALLBACK_INFORMATION.copy(), "parent")
+    accepted = cs.ConstraintTest(1, 0, True, 2, 1.0, test.b_to_a, test.a_to_b, (weak, strong))
+    failed = cs.ConstraintTest(2, 1, False, 0, 1e20, Sim3(), Sim3())
+    res = cs.SearchResult(1, tests=[accepted, failed], edges=[weak, strong, fallback])
+    backend = object.__new__(Backend)     # only the policy is needed, no device
+    backend.edge_policy = "best"
+    assert backend._edges_of(res) == [strong, fallback]
+    backend.edge_policy = "both"
+    assert backend._edges_of(res) == [weak, strong, fallback]
+    with pytest.raises(ValueError, match="edge_policy"):
+        Backend(None, CAM, 1, 1, edge_policy="one")
