@@ -153,6 +153,19 @@ def keyframe_cloud(kf, camera) -> tuple[np.ndarray, np.ndarray]:
     return pts.astype(np.float32), grey
 
 
+def frame_positions(frames, keyframe_poses: dict) -> list[np.ndarray]:
+    """Camera positions of the store's frames (``FramePose`` list) from the keyframe poses
+    (id -> Sim3): each frame's world pose is its parent's pose times its pose in the parent
+    (:meth:`lsdflow.keyframes.KeyframeStore.world_pose`), whose translation is the parent's
+    action on the frame's translation."""
+    out = []
+    for fp in frames:
+        parent = keyframe_poses[fp.parent_id]
+        rel = fp.pose_in_parent
+        out.append(parent.t if rel is None else parent.act(rel.t))
+    return out
+
+
 def constraint_segments(system) -> np.ndarray:
     """The accepted constraint edges of the pose graph, (M, 2, 3) keyframe positions
     (:func:`lsdflow.backend.loop_edge_curve`, in the map's coordinates)."""
@@ -169,7 +182,7 @@ class _Snapshot:
     """What one frame's logging needs, taken in the tracking thread: immutable objects (Sim3
     poses, arrays the system does not write again) and counts, no live system state."""
 
-    __slots__ = ("index", "timestamp", "image", "pose", "track_ms", "positions", "n_positions",
+    __slots__ = ("index", "timestamp", "image", "pose", "track_ms", "frames", "kf_poses",
                  "kf_image", "kf_reference", "keyframes", "segments")
 
     def __init__(self, **kw):
@@ -217,10 +230,12 @@ class RerunViewer:
         self.log_ms: list[float] = []            #: the logging thread's time per snapshot
         self.log_cpu_ms: list[float] = []        #: ... of which it ran on a core (thread_time)
         # tracking-thread state: what the snapshots have handed over so far
-        self._positions: list[np.ndarray] = []
-        self._kf_pose: dict[int, Sim3] = {}      #: the pose each keyframe was last handed over with
-        self._kf_depth: dict[int, int] = {}      #: id() of the idepth array whose points were
+        self._kf_pose: dict[int, Sim3] = {}      #: the pose each finished keyframe was handed with
+        self._kf_depth: dict[int, np.ndarray] = {}   #: the idepth array its points were made of
+        self._store_poses: dict[int, Sim3] = {}  #: every keyframe's pose at the last frame
+        self._resync = True                      #: the next snapshot carries every frame's pose
         self._reference = None
+        self._positions: list[np.ndarray] = []   #: logging thread: the trajectory so far
         self._edges = -1
         self._pending: list = []                 #: keyframe items of skipped snapshots
         self._static()
@@ -252,19 +267,18 @@ class RerunViewer:
         store = system.store
         keyframes, moved, segments = self._keyframe_changes(system)
         pose = store.world_pose(store.last_frame)
-        if moved:   # the back end moved keyframes: every frame moved with its parent
-            self._positions = [store.world_pose(fp).t for fp in store.frames]
-        else:
-            self._positions.append(pose.t)
+        frames = kf_poses = None
+        if moved or self._resync:   # keyframes moved: every frame moved with its parent
+            frames, kf_poses = store.frames, dict(self._store_poses)
+            self._resync = False
         kf = system.keyframe
         ref = getattr(kf, "reference", None) if kf is not None else None
         new_ref = ref is not None and ref is not self._reference
         if new_ref:
             self._reference = ref
         snap = _Snapshot(index=frame.index, timestamp=frame.timestamp, image=frame.image,
-                         pose=pose, track_ms=float(record.track_ms), positions=self._positions,
-                         n_positions=len(self._positions),
-                         kf_image=kf.image if new_ref else None,
+                         pose=pose, track_ms=float(record.track_ms), frames=frames,
+                         kf_poses=kf_poses, kf_image=kf.image if new_ref else None,
                          kf_reference=ref if new_ref else None,
                          keyframes=self._pending + keyframes, segments=segments)
         try:
@@ -273,6 +287,7 @@ class RerunViewer:
         except queue.Full:      # the logging thread is behind: this frame's image is skipped
             self.frames_skipped += 1
             self._pending = snap.keyframes
+            self._resync = True             # its trajectory point comes with the next frame
             if new_ref:
                 self._reference = None      # hand the keyframe's depth over with the next frame
         self.frames += 1
@@ -284,32 +299,31 @@ class RerunViewer:
         self._raise()
         keyframes, moved, segments = self._keyframe_changes(system)
         store = system.store
-        if moved:
-            self._positions = [store.world_pose(fp).t for fp in store.frames]
         last = store.last_frame
         snap = _Snapshot(index=last.index if last is not None else 0,
                          timestamp=last.timestamp if last is not None else 0.0,
-                         positions=self._positions,
-                         n_positions=len(self._positions), keyframes=self._pending + keyframes,
-                         segments=segments)
+                         frames=store.frames, kf_poses=dict(self._store_poses),
+                         keyframes=self._pending + keyframes, segments=segments)
         self._pending = []
         self._queue.put(snap)   # the end: wait for room, nothing is skipped
         self.hook_ms.append((time.perf_counter() - t0) * 1e3)
 
     def _keyframe_changes(self, system):
         """(finished keyframes whose pose or depth changed since handed over, as (id, pose,
-        idepth, var, image, new_depth) items; whether a keyframe handed over before moved; the
-        constraint segments if the graph or a pose changed, else None)."""
+        idepth, var, image, new_depth) items; whether any keyframe of the store moved since the
+        last frame; the constraint segments if the graph or a pose changed, else None)."""
         items, moved = [], False
         for kf in system.store:
+            old = self._store_poses.get(kf.id)
+            moved |= old is not None and old is not kf.pose
+            self._store_poses[kf.id] = kf.pose
             if not kf.finished or kf.idepth is None:
                 continue
             new_pose = self._kf_pose.get(kf.id) is not kf.pose
-            new_depth = self._kf_depth.get(kf.id) != id(kf.idepth)
+            new_depth = self._kf_depth.get(kf.id) is not kf.idepth
             if new_pose or new_depth:
-                moved |= new_pose and kf.id in self._kf_pose
                 self._kf_pose[kf.id] = kf.pose
-                self._kf_depth[kf.id] = id(kf.idepth)
+                self._kf_depth[kf.id] = kf.idepth
                 items.append((kf.id, kf.pose, kf.idepth, kf.var, kf.image, new_depth))
         segments = None
         backend = getattr(system, "backend", None)
@@ -356,9 +370,11 @@ class RerunViewer:
         if snap.segments is not None:
             log("world/graph/constraints", rr.LineStrips3D(snap.segments.astype(np.float32),
                                                            colors=[[255, 160, 0]]))
-        if snap.positions is not None:
-            strip = np.asarray(snap.positions[:snap.n_positions], np.float32)
-            log("world/trajectory", rr.LineStrips3D([strip]))
+        if snap.frames is not None:
+            self._positions = frame_positions(snap.frames, snap.kf_poses)
+        elif snap.pose is not None:
+            self._positions.append(snap.pose.t)
+        log("world/trajectory", rr.LineStrips3D([np.asarray(self._positions, np.float32)]))
         if snap.image is not None:
             log("world/camera", self._transform(snap.pose))
             log("world/camera/image", rr.Image(grey_u8(snap.image)))

@@ -151,6 +151,24 @@ def test_recorded_points_in_world_coordinates_are_map_ply(on_run):
     assert np.allclose(world, ref, rtol=1e-5, atol=1e-5 * np.abs(ref).max())
 
 
+def test_the_last_trajectory_logged_is_trajectory_txt(on_run):
+    out, rrd = on_run
+    last = None
+    for ch in _chunks(rrd):
+        if ch.entity_path == "/world/trajectory":
+            rb = ch.to_record_batch()
+            rows = sorted(zip(rb.column("frame").to_pylist(),
+                              rb.column("LineStrips3D:strips").to_pylist()), key=lambda r: r[0])
+            if last is None or rows[-1][0] >= last[0]:
+                last = rows[-1]
+    strip = np.array(last[1][0], np.float64)
+    ref = np.array([[float(v) for v in line.split()[1:4]] for line in
+                    (out / "trajectory.txt").read_text().splitlines() if line[0] != "#"])
+    assert strip.shape == ref.shape == (FRAMES, 3)
+    # the final optimised poses; float32 in the recording, %.6g-ish text in trajectory.txt
+    assert np.allclose(strip, ref, rtol=1e-5, atol=1e-6)
+
+
 def test_realtime_mode_feeds_the_viewer_too(seq, tmp_path):
     _rerun()
     rrd = tmp_path / "rt.rrd"
