@@ -161,7 +161,7 @@ def test_malformed_groundtruth_line_fails_before_any_output(small_seq, tmp_path,
     with open(seq / "groundtruth.txt", "a") as f:
         f.write("1000000000.100000 0 0 zero 0 0 0 1\n")
     assert_clean_error(run(seq, out), capfd, out, str(seq / "groundtruth.txt"), "line 7",
-                       "non-numeric")
+                       "field tz is not a number")
 
 
 # ------------------------------------------------------------------ bad options / settings ----
