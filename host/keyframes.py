@@ -132,6 +132,17 @@ class KeyframeStore:
         self._frames.append(fp)
         return fp
 
+    def set_frame_pose(self, index: int, parent_id: int, pose_in_parent: SE3 | Sim3) -> FramePose:
+        """Re-express frame ``index`` relative to keyframe ``parent_id`` (its other fields kept),
+        e.g. a lost frame's pose filled in once the poses around it are known."""
+        self.keyframe(parent_id)
+        if not isinstance(pose_in_parent, (SE3, Sim3)):
+            raise TypeError(f"frame {index}: pose_in_parent must be an SE3 or Sim3")
+        old = self.frame(index)
+        k = next(k for k in range(len(self._frames) - 1, -1, -1) if self._frames[k] is old)
+        self._frames[k] = FramePose(old.index, old.timestamp, parent_id, pose_in_parent, old.lost)
+        return self._frames[k]
+
     @property
     def frames(self) -> list[FramePose]:
         return list(self._frames)

@@ -803,6 +803,41 @@ class SlamSystem:
             self.backend.wait_idle()
             self.backend.close()
             self._apply_backend_poses()
+        self._fill_lost_stretches()
+
+    def _fill_lost_stretches(self) -> None:
+        """At the end, after the final optimisation: every stretch of lost (or dropped) frames
+        between two tracked frames A and B gets the poses interpolated between A's and B's on
+        the SE(3) geodesic, by timestamp, relative to B's keyframe (the one tracking resumed
+        on), instead of A's pose repeated: the final trajectory's best estimate where the
+        camera could not be tracked. The frames stay flagged lost (stats.json); a stretch at
+        the end of the sequence keeps the last pose; live records saw the kept pose; a lost frame
+        that is a keyframe's own (dataset depth's re-initialisation) stays with its keyframe."""
+        store = self.store
+        frames = store.frames
+
+        def fill(fp) -> bool:
+            return fp.lost and fp.pose_in_parent is not None
+
+        n, i = len(frames), 0
+        while i < n:
+            if not fill(frames[i]):
+                i += 1
+                continue
+            j = i
+            while j < n and fill(frames[j]):
+                j += 1
+            if i > 0 and j < n:
+                fa, fb = frames[i - 1], frames[j]
+                kf = store.keyframe(fb.parent_id)
+                to_kf = kf.pose.inverse()
+                a = (to_kf @ store.world_pose(fa)).to_se3()
+                d = (a.inverse() @ (to_kf @ store.world_pose(fb)).to_se3()).log()
+                span = fb.timestamp - fa.timestamp
+                for fp in frames[i:j]:
+                    w = (fp.timestamp - fa.timestamp) / span if span > 0 else 0.0
+                    store.set_frame_pose(fp.index, kf.id, a @ SE3.exp(w * d))
+            i = j
 
 
 def build_system(rt: Runtime, camera, pose_source: str = "track", depth_source: str = "mapping", *,

@@ -5,7 +5,8 @@ rendered sequence: lsdflow.synth 'loop' motion (a 0.4 m circle), 320x240, 15 fra
 * white frames (issue 10): ten saturated PNGs in the middle of a monocular mapping run through
   ``lsdflow run``: exactly those frames are lost (one pose line each, flagged), tracking resumes on
   the first frame after them (stats.json: the frame is relocalised, the relocalisation recorded),
-  nothing is lost afterwards, and the ATE over the tracked frames stays near the run without them;
+  nothing is lost afterwards, and the ATE over the tracked frames, and over all of them with the
+  lost stretch interpolated at the end, stays near the run without them;
 * the camera covered (ten black frames) and then back at its start, near keyframe 0: the frames
   relocalise onto keyframe 0 (old and finished, not the keyframe of the loss), and their poses
   repeat the first pass's;
@@ -38,10 +39,12 @@ FRAMES, FPS = 40, 15.0
 #: white frames WHITE_FROM .. WHITE_FROM + 9 (in the initialisation phase: keyframe 1 is a few
 #: frames old, no keyframe but the first is finished)
 WHITE_FROM = 15
-#: ATE (Sim(3)-aligned, the tracked frames) of the monocular run: measured 30.6 mm without the white
-#: frames (40 frames) and 29.5 mm with them (30 tracked frames; 53.3 mm over all 40, the lost ones
-#: at the last pose) on 2026-12-17 (AMD EPYC, PoCL 3.0); bound 1.4x the run without them
+#: ATE (Sim(3)-aligned) of the monocular run: measured 30.6 mm without the white frames, and with
+#: them 29.5 mm over the 30 tracked frames and 28.8 mm over all 40 (the lost ones interpolated at
+#: the end; 53.3 mm with the last pose kept) on 2026-12-17 (AMD EPYC, PoCL 3.0); bounds 1.4x the
+#: run without them
 WHITE_TRACKED_ATE_MAX_M = 0.0429
+WHITE_ALL_ATE_MAX_M = 0.0429
 #: covered camera: frames COVER_FROM .. COVER_FROM + 9 are black, then the images of frames
 #: 0 .. BACK - 1 are shown again (the camera is back at its start)
 COVER_FROM, BACK = 36, 20
@@ -93,12 +96,18 @@ def test_monocular_run_recovers_after_ten_white_frames(loop_path, tmp_path):
     traj = np.loadtxt(out / "trajectory.txt")
     assert len(traj) == FRAMES
     lost = np.array([f["lost"] for f in frames])
-    assert np.all(traj[lost][:, 1:] == traj[WHITE_FROM - 1, 1:]), "lost frames keep the last pose"
+    # the lost stretch, interpolated between the tracked frames around it, moves steadily away
+    # from the last frame before it
+    a = traj[WHITE_FROM - 1, 1:4]
+    steps = np.linalg.norm(traj[WHITE_FROM:WHITE_FROM + 11, 1:4] - a, axis=1)
+    assert np.all(np.diff(steps) > 0) and steps[0] > 0
     seq = open_sequence(seq_path)
     gt = seq.groundtruth_for(traj[:, 0])
     ok = ~lost
     ev = evaluate_trajectory(traj[ok, 0], traj[ok, 1:], traj[ok, 0], gt[ok], align="sim3")
     assert ev["ate_rmse"] < WHITE_TRACKED_ATE_MAX_M
+    ev = evaluate_trajectory(traj[:, 0], traj[:, 1:], traj[:, 0], gt, align="sim3")
+    assert ev["ate_rmse"] < WHITE_ALL_ATE_MAX_M
 
 
 def test_realtime_relocalises_in_the_background(loop_path, tmp_path):
