@@ -69,7 +69,7 @@ class FramePose:
     timestamp: float
     parent_id: int                    #: the keyframe its pose is relative to
     pose_in_parent: SE3 | Sim3 | None  #: frame-to-parent; None: the parent keyframe's own pose
-    lost: bool = False                #: tracking was lost; the frame kept the last pose
+    lost: bool = False                #: tracking was lost (the last pose kept, or filled in)
 
 
 class KeyframeStore:
