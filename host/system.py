@@ -20,17 +20,17 @@ tracking loss (facts 4.7): divergence always, a bad track only after the initial
 (5 keyframes). A keyframe change, once due, is made from the latest frame that can be one (with
 dataset depth: one with a depth image). A lost frame keeps the last pose (one pose line, flagged
 lost; in the final trajectory a lost stretch between two tracked frames is interpolated between
-them, :meth:`SlamSystem._fill_lost_stretches`) and is not mapped; from the next frame on the
-system relocalises (facts 12): known keyframes are tried, the current one and its graph
-neighbours first, at most RELOCALIZE_TRIES_PER_FRAME per frame, each from the last pose and from
-its own, and tracking resumes on the one that tracks best by the facts' thresholds (an old
-keyframe is re-activated with the full hypothesis state it had when it was finished, facts
-8.5-8.6). In real-time mode the search runs in its own thread (:class:`BackgroundRelocaliser`) while frames go on being flagged
-lost; in lock-step mode it is part of the frame (deterministic). With dataset depth, when none is
-found, a keyframe is re-initialised at the kept pose from the frame's own depth if it has
-texture. When a keyframe change is due, an old keyframe near the camera that tracks it well is
-re-activated instead of a new keyframe being made (facts 9.4 findRePositionCandidate; full SE(3)
-tracking in place of LSD-SLAM's level-4 permaref tracking).
+them, :meth:`SlamSystem._fill_lost_stretches`) and is not mapped; from the next frame on the system
+relocalises (facts 12): known keyframes are tried, the current one and its graph neighbours first,
+at most RELOCALIZE_TRIES_PER_FRAME per frame, each from the last pose and from its own, and
+tracking resumes on the one that tracks best by the facts' thresholds (an old keyframe is
+re-activated with the full hypothesis state it had when it was finished, facts 8.5-8.6). In
+real-time mode the search runs in its own thread (:class:`BackgroundRelocaliser`) while frames go
+on being flagged lost; in lock-step mode it is part of the frame (deterministic). With dataset
+depth, when none is found, a keyframe is re-initialised at the kept pose from the frame's own depth
+if it has texture. When a keyframe change is due, an old keyframe near the camera that tracks it
+well is re-activated instead of a new keyframe being made (facts 9.4 findRePositionCandidate; full
+SE(3) tracking in place of LSD-SLAM's level-4 permaref tracking).
 
 The back end (:mod:`lsdflow.backend`, ``system.backend``; with tracked poses): every finished
 keyframe is handed to it, and the optimised keyframe poses it returns are written into the store;
