@@ -104,15 +104,12 @@ class FramePyramid:
     @classmethod
     def for_frame(cls, rt: Runtime, frame, fixed_point: bool = True) -> "FramePyramid":
         """The pyramid of an input frame (:class:`lsdflow.datasets.frame.Frame`) on ``rt``'s
-        queue, finished: the one :class:`PyramidAhead` built for it in the reader thread when it
-        matches (same context, same format), else built now from ``frame.grey`` (uint8, no
-        host conversion) or ``frame.image``."""
-        ahead = frame.__dict__.get("pyramid") if hasattr(frame, "__dict__") else None
-        if (ahead is not None and ahead.rt.context == rt.context and ahead.fixed_point == fixed_point
-                and ahead.cameras[0].width == frame.camera.width
-                and ahead.cameras[0].height == frame.camera.height):
-            ahead.rt, ahead._k = rt, _Kernels.of(rt)   # lazy work (gradients) on the caller's queue
-            return ahead
+        queue, finished: from ``frame.grey`` (uint8, kept by the reader thread: no host
+        conversion here) or ``frame.image``.
+
+        Measured and not kept (docs/performance.md, "System speed"): building it ahead in the
+        reader thread on a queue of its own took it off the tracking path but made tracking on
+        PoCL's pthread device about 2x slower in the system bench."""
         grey = getattr(frame, "grey", None)
         pyramid = cls(rt, frame.camera, fixed_point=fixed_point).load(
             grey if grey is not None else frame.image)
@@ -156,34 +153,6 @@ class FramePyramid:
 
     def host_fixed(self, level: int) -> np.ndarray:
         return self.to_host(self.fixed[level], level, np.uint16)
-
-
-class PyramidAhead:
-    """Builds input frames' pyramids ahead, in the reader thread (:class:`lsdflow.threads.FrameReader`),
-    on a command queue of its own on ``rt``'s context (no thread enqueues on another's queue);
-    each pyramid is finished before it is handed over (``frame.pyramid``) and then
-    :meth:`FramePyramid.for_frame` moves it to the consumer's queue. ``gradients``: also the
-    level-0 max-gradient (the real-time mapping thread reads it; lock-step makes it on demand).
-    The pyramid is the same function of the image wherever it is built (same kernels, same
-    input), so outputs do not change."""
-
-    def __init__(self, rt: Runtime, fixed_point: bool, gradients: bool = False):
-        from .backend import fork_runtime
-
-        _Kernels.of(rt)         # the programs are built (once, shared) before the thread runs
-        self.rt = fork_runtime(rt)
-        _Kernels.of(self.rt)
-        self.fixed_point = fixed_point
-        self.gradients = gradients
-
-    def __call__(self, frame) -> None:
-        grey = getattr(frame, "grey", None)
-        p = FramePyramid(self.rt, frame.camera, fixed_point=self.fixed_point).load(
-            grey if grey is not None else frame.image)
-        if self.gradients:
-            p.max_gradient(0)
-        self.rt.queue.finish()
-        frame.pyramid = p
 
 
 @dataclass

@@ -36,15 +36,12 @@ class FrameReader:
     Decoding and undistorting (cv2, which releases the GIL) happen in this thread; so does the
     depth image when ``with_depth`` (the dataset depth source tracks on it): otherwise a frame's
     depth stays undecoded until something reads it (a monocular run: its keyframes, for the
-    depth error). ``prepare`` (a :class:`lsdflow.pyramid.PyramidAhead`) is called on each frame
-    here too: the device pyramid is built ahead."""
+    depth error)."""
 
-    def __init__(self, sequence, indices=None, depth: int = 8, with_depth: bool = False,
-                 prepare=None):
+    def __init__(self, sequence, indices=None, depth: int = 8, with_depth: bool = False):
         self.sequence = sequence
         self.indices = list(range(len(sequence)) if indices is None else indices)
         self.with_depth = with_depth
-        self.prepare = prepare
         self._q: queue.Queue = queue.Queue(maxsize=depth)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="lsdflow-reader", daemon=True)
@@ -60,8 +57,6 @@ class FrameReader:
                 f = self.sequence[i]
                 if self.with_depth:
                     f.depth     # noqa: B018 (decoded here, not in the tracking thread)
-                if self.prepare is not None:
-                    self.prepare(f)
                 self.read_s += time.perf_counter() - t0
                 self._q.put(("frame", f))
         except BaseException as exc:        # re-raised in the consumer's thread
@@ -95,15 +90,8 @@ def needs_depth(system) -> bool:
 
 def reader_for(system, sequence) -> FrameReader:
     """The reader thread of a run of ``system``: frames decoded and undistorted ahead, their depth
-    too where the system tracks on it, and their device pyramids built ahead
-    (:class:`lsdflow.pyramid.PyramidAhead`; with the level-0 max-gradient in real-time mode)."""
-    prepare = None
-    source = getattr(system, "depth_source", None)
-    if hasattr(system, "rt") and source is not None:
-        from .pyramid import PyramidAhead
-        prepare = PyramidAhead(system.rt, source.pyramid_fixed_point,
-                               gradients=bool(getattr(source, "threaded", False)))
-    return FrameReader(sequence, with_depth=needs_depth(system), prepare=prepare)
+    too where the system tracks on it."""
+    return FrameReader(sequence, with_depth=needs_depth(system))
 
 
 @dataclass
@@ -201,6 +189,8 @@ def run_realtime(system, sequence, paced: bool = True, progress=None, observer=N
                 now = time.perf_counter()
                 arrived = [fr for fr in pending if arrival(fr) <= now]
                 pending = pending[len(arrived):]
+                if timing.processed == 0:   # the first frame starts the map: never dropped
+                    arrived, pending = arrived[:1], arrived[1:] + pending
                 take = arrived[-1]
                 for fr in arrived[:-1]:     # superseded before tracking was free: dropped
                     system.skip(fr)

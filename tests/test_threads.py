@@ -1,20 +1,19 @@
 """The run loop's threads and what they take off the tracking path (host/threads.py, issue 9):
 
-* the reader thread decodes and undistorts ahead and builds each frame's device pyramid ahead
-  (lsdflow.pyramid.PyramidAhead, on a queue of its own): the pyramid is bit for bit the one the
-  tracking thread would build, and a lock-step run through the reader gives exactly the poses of
-  a plain loop over the frames (so outputs did not change), run after run;
+* the reader thread decodes and undistorts ahead and keeps the uint8 image the device pyramid
+  uploads; a lock-step run through the reader gives exactly the poses of a plain loop over the
+  frames (so outputs did not change), run after run;
 * a monocular run decodes the depth images of its keyframes only (for the depth error), the
   values as an eager read gives them; the dataset depth source decodes every frame's, in the
   reader thread; a keyframe's unreadable depth image is still one error line;
-* real-time mode (three threads) runs and gives every frame a pose line, in both depth modes.
+* real-time mode (three threads) runs and gives every frame a pose line, in both depth modes;
+* the system bench reports its rates and CPU per frame.
 
 One rendered 24-frame loop at 160x128, shared by the tests.
 """
 from __future__ import annotations
 
 import shutil
-import threading
 
 import cv2
 import numpy as np
@@ -22,10 +21,10 @@ import pytest
 
 from lsdflow.datasets import open_sequence
 from lsdflow.datasets import tum as tum_module
-from lsdflow.pyramid import FramePyramid, PyramidAhead
+from lsdflow.pyramid import FramePyramid
 from lsdflow.synth import render_sequence
 from lsdflow.system import build_system
-from lsdflow.threads import FrameReader, reader_for, run_lockstep, run_realtime
+from lsdflow.threads import reader_for, run_lockstep, run_realtime
 
 FRAMES = 24
 
@@ -58,23 +57,13 @@ def test_depth_is_decoded_on_first_read_with_the_eager_values(seq_dir):
     assert f.grey is not None and np.array_equal(f.grey.astype(np.float32), f.image)
 
 
-def test_pyramid_built_ahead_is_the_inline_one(runtime, seq_dir):
-    seq = open_sequence(seq_dir, max_frames=4)
-    reader = FrameReader(seq, prepare=PyramidAhead(runtime, fixed_point=True, gradients=True))
-    try:
-        for f in reader:
-            ahead = f.pyramid
-            assert FramePyramid.for_frame(runtime, f, True) is ahead and ahead.rt is runtime
-            inline = FramePyramid(runtime, f.camera, fixed_point=True).load(f.image)
-            for level in range(inline.levels):
-                assert np.array_equal(ahead.host_image(level), inline.host_image(level))
-                assert np.array_equal(ahead.host_fixed(level), inline.host_fixed(level))
-            assert np.array_equal(ahead.to_host(ahead.max_gradient(0), 0),
-                                  inline.to_host(inline.max_gradient(0), 0))
-            # a pyramid of another format is not taken: it is built again
-            assert FramePyramid.for_frame(runtime, f, False) is not ahead
-    finally:
-        reader.close()
+def test_pyramid_from_the_kept_grey_image_is_the_float_images(runtime, seq_dir):
+    f = open_sequence(seq_dir, max_frames=1)[0]
+    a = FramePyramid.for_frame(runtime, f, True)
+    b = FramePyramid(runtime, f.camera, fixed_point=True).load(f.image)
+    for level in range(a.levels):
+        assert np.array_equal(a.host_image(level), b.host_image(level))
+        assert np.array_equal(a.host_fixed(level), b.host_fixed(level))
 
 
 def test_lockstep_through_the_reader_gives_the_plain_loops_poses_and_only_keyframe_depth(
@@ -95,19 +84,19 @@ def test_lockstep_through_the_reader_gives_the_plain_loops_poses_and_only_keyfra
     loads = []
     load = FramePyramid.load
 
-    def where(self, image):
-        loads.append(threading.current_thread().name)
+    def dtype_of(self, image):
+        loads.append(np.asarray(image).dtype)
         return load(self, image)
 
     monkeypatch.setattr(tum_module, "read_image", counting)
-    monkeypatch.setattr(FramePyramid, "load", where)
+    monkeypatch.setattr(FramePyramid, "load", dtype_of)
     runs = []
     for _ in range(2):
         decoded.clear()
         loads.clear()
         system = build_system(runtime, seq.camera, "track", "mapping", backend=False)
         run_lockstep(system, seq)
-        assert loads == ["lsdflow-reader"] * FRAMES     # every pyramid built ahead, none again
+        assert loads == [np.uint8] * FRAMES     # the reader's uint8 image: no conversion
         runs.append(system)
         kf_depth = {str(seq._depth[kf.frame_index]) for kf in system.store}
         assert len(system.store) >= 2 and sorted(set(decoded)) == sorted(kf_depth)
