@@ -212,8 +212,9 @@ class RerunViewer:
         self._tmp: Path | None = None
         self.rec = rr.RecordingStream(application_id)
         if self.save is not None:
+            self.save.parent.mkdir(parents=True, exist_ok=True)   # checked by check_save_path
             fd, tmp = tempfile.mkstemp(prefix=f".{self.save.name}.", suffix=".tmp",
-                                       dir=self.save.parent if str(self.save.parent) else ".")
+                                       dir=self.save.parent)
             os.close(fd)
             self._tmp = Path(tmp)
             self.rec.save(self._tmp)

@@ -171,11 +171,32 @@ def test_the_last_trajectory_logged_is_trajectory_txt(on_run):
 
 def test_realtime_mode_feeds_the_viewer_too(seq, tmp_path):
     _rerun()
-    rrd = tmp_path / "rt.rrd"
+    rrd = tmp_path / "new" / "rt.rrd"       # a folder that does not exist yet is made
     assert main(["run", str(seq), "--out", str(tmp_path / "rt"), "--quiet", "--realtime",
                  "--max-frames", "8", "--viewer-save", str(rrd)]) == 0
     seen = {ch.entity_path for ch in _chunks(rrd)}
     assert {"/world/camera/image", "/world/trajectory", "/world/keyframes/0/points"} <= seen
+
+
+def test_realtime_mode_with_frames_already_waiting_at_the_start(seq, tmp_path):
+    """Found while testing the viewer's real-time hook on a loaded machine: when more frames
+    had arrived than the first when tracking took its first one, the real-time loop dropped the
+    first frame before the map existed (system.skip: AttributeError). Frames a microsecond
+    apart make that certain: the first is tracked, the waiting ones are dropped after it."""
+    import shutil
+
+    burst = tmp_path / "burst"
+    shutil.copytree(seq, burst)
+    lines = (burst / "rgb.txt").read_text().splitlines()
+    body = [ln for ln in lines if not ln.startswith("#")]
+    (burst / "rgb.txt").write_text("\n".join(
+        [ln for ln in lines if ln.startswith("#")]
+        + [f"{1e9 + k * 1e-6:.6f} {ln.split()[1]}" for k, ln in enumerate(body)]) + "\n")
+    out = tmp_path / "o"
+    assert main(["run", str(burst), "--out", str(out), "--quiet", "--realtime", "--no-backend",
+                 "--max-frames", "6"]) == 0
+    traj = [ln for ln in (out / "trajectory.txt").read_text().splitlines() if ln[0] != "#"]
+    assert len(traj) == 6     # one line per input frame, the dropped ones included
 
 
 def test_a_logging_thread_behind_skips_frame_images_never_keyframes(seq, tmp_path, monkeypatch):
