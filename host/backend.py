@@ -63,7 +63,7 @@ import pyopencl as cl
 from . import constants as C
 from .constraints import (FailureMemory, KeyframeView, SearchResult, ThumbnailIndex,
                           find_constraints)
-from .lie import SE3, Sim3
+from .lie import SE3, Sim3, rot_to_quat
 from .opencl import Runtime
 from .posegraph import PoseGraph, graph_distances
 from .pyramid import TrackingReference
@@ -153,6 +153,10 @@ class BackendStats:
     optimize_ms: list = field(default_factory=list)
     busy_s: float = 0.0
     searches: list = field(default_factory=list)
+    #: per keyframe: the vertex's first pose (tracking's) and its final optimised pose
+    keyframe_poses: list = field(default_factory=list)
+    #: per graph edge after the final optimisation: ids, kind, measured scale, residual, chi2
+    edges: list = field(default_factory=list)
 
     def as_json(self) -> dict:
         return {"keyframes": self.keyframes, "edges_tried": self.edges_tried,
@@ -161,7 +165,8 @@ class BackendStats:
                 "retrack_edges": self.retrack_edges, "optimizations": self.optimizations,
                 "constraint_search_ms": percentiles(self.search_ms),
                 "optimize_ms": percentiles(self.optimize_ms), "busy_s": self.busy_s,
-                "searches": self.searches}
+                "searches": self.searches, "keyframe_poses": self.keyframe_poses,
+                "edges": self.edges}
 
 
 class Backend:
@@ -436,6 +441,22 @@ class Backend:
             self.retrack()
         self._raise()
         self._publish()
+        self._final_stats()
+
+    def _final_stats(self) -> None:
+        """stats.json's per-keyframe poses (first guess and optimised) and per-edge chi2 at the
+        final estimate: what a comparison with ground truth needs (docs/backend.md)."""
+        def pose(T: Sim3) -> dict:
+            return {"t": [float(v) for v in T.t], "q": [float(v) for v in rot_to_quat(T.R)],
+                    "scale": float(T.s)}
+        final = self.graph.poses()
+        self.stats.keyframe_poses = [{"id": k, "initial": pose(self.initial_poses[k]),
+                                      "optimised": pose(final[k])}
+                                     for k in final if k in self.initial_poses]
+        self.stats.edges = [{"a": e.a, "b": e.b, "kind": e.kind, "scale": float(e.measurement.s),
+                             "residual": e.residual if math.isfinite(e.residual) else None,
+                             "chi2": c}
+                            for e, c in zip(self.graph.edges(), self.graph.edge_chi2())]
 
     # --- queries (relocalisation) ----------------------------------------------------------------
     def neighbours_first(self, last_id: int | None) -> list[int]:

@@ -83,6 +83,13 @@ def test_monocular_loop_closes(runtime, loop_seq):
     st = system.backend.stats
     assert st.edges_accepted <= st.edges_tried and st.loop_edges > 0
     assert not any(r.lost for r in system.records)
+    # one edge per accepted test (the better-informed direction), the parent fallback aside
+    assert len(edges) == st.edges_accepted + st.parent_fallbacks
+    # stats.json's diagnosis: every edge's chi2, every keyframe's first and optimised pose
+    assert [(d["a"], d["b"]) for d in st.edges] == [(e.a, e.b) for e in edges]
+    assert all(d["chi2"] >= 0.0 for d in st.edges)
+    assert [d["id"] for d in st.keyframe_poses] == system.backend.graph.keyframe_ids()
+    assert any(d["initial"] != d["optimised"] for d in st.keyframe_poses), "the graph moved them"
 
 
 @pytest.fixture(scope="module")
