@@ -730,6 +730,8 @@ class SlamSystem:
             self.relocalisations.append({"frame": frame.index, "keyframe": rkf.id, "ms": ms,
                                          "searched_frame": searched})
             self._reactivate(rkf, out.frame_to_keyframe)
+            if hasattr(self.pose_source, "_affine"):    # brightness from the relocalising track
+                self.pose_source._affine = (rkf.id, tuple(getattr(out, "affine", (1.0, 0.0))))
             kf, relocalised = rkf, True
 
         est = self.pose_source.estimate(kf, pyramid, frame, self.motion_prior)
@@ -780,6 +782,8 @@ class SlamSystem:
         """A lost frame: one pose line (the last pose), flagged lost; with dataset depth and no
         relocalisation (``reinit``) a keyframe is re-initialised from the frame's own depth."""
         self._tracking_lost = True
+        if hasattr(self.pose_source, "_affine"):    # a lost frame's brightness fit is no prior
+            self.pose_source._affine = (None, (1.0, 0.0))
         new = (self.depth_source.on_lost(frame, pyramid, self.store.world_pose(last)) if reinit
                else None)
         if new is not None:
