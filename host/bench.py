@@ -47,6 +47,7 @@ def bench_tracking(args, rt, params: dict) -> dict:
     warm = build_system(rt, seq.camera, depth_source="dataset", tracking_params=params)
     for f in frames:
         warm.process(f)
+    warm.close()  # joins its back-end thread (one left running aborts the process at exit)
 
     system = build_system(rt, seq.camera, depth_source="dataset", tracking_params=params)
     pairs = []
@@ -56,6 +57,7 @@ def bench_tracking(args, rt, params: dict) -> dict:
         rec = system.process(f)
         if rec.evaluations:
             pairs.append((kf, f, init, rec))
+    system.close()
     tracked = [p[3] for p in pairs]
     if not tracked:
         from .errors import InputError

@@ -248,6 +248,7 @@ class TrackingWorkload:
         for f in frames:
             images[f.index] = f.image
             system.process(f)
+        system.close()  # joins its back-end thread (one left running aborts the process at exit)
         self.keyframes: list = []       # unique TrackingReference objects of the run
         self.items: list[tuple[int, Any, list]] = []   # (keyframe index, pyramid, passes)
         kf_ids: dict[int, int] = {}

@@ -511,3 +511,21 @@ def test_progress_line_during_a_decode_does_not_make_a_good_image_unreadable(tmp
     writer.join()
     assert img is not None and int(img[0, 0]) == 128
     assert "slam: 1/1" in capfd.readouterr().err  # written, once the capture was over
+
+
+def test_bench_error_exits_2_from_a_fresh_process(small, tmp_path):
+    """bench --what tracking built its systems and never closed them: with the back end's
+    thread still in a constraint search at exit, the interpreter's shutdown aborted the process
+    ('terminate called without an active exception', exit 134) after the error line (5 runs in
+    6 before the fix). The exit status only shows from a process of its own."""
+    import subprocess
+    import sys
+
+    seq = copy_seq(small, tmp_path / "s")
+    rows = [ln for ln in (seq / "rgb.txt").read_text().splitlines()
+            if ln.strip() and not ln.startswith("#")]
+    (seq / "rgb.txt").write_text(rows[0] + "\n")
+    proc = subprocess.run([sys.executable, "-m", "lsdflow", "bench", "--what", "tracking", str(seq),
+                           "--frames", "3", "--json"], capture_output=True, text=True, timeout=300)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert proc.returncode == 2 and len(lines) == 1 and "no tracked frame" in lines[0], proc.stderr
