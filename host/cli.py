@@ -89,10 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "lock-step, tracking waits for mapping)")
     p.add_argument("--no-backend", action="store_true",
                    help="visual odometry only: no pose graph, loop closure or relocalisation")
-    p.add_argument("--affine", action=argparse.BooleanOptionalAction, default=False,
-                   help="affine brightness model (gain, offset per frame against its keyframe, "
-                        "DSO-style) in tracking and stereo; for exposure changes "
-                        "(docs/photometric.md; default off)")
+    p.add_argument("--affine", choices=("off", "gain", "gain-offset"), default="off",
+                   help="brightness model of each frame against its keyframe, in tracking and "
+                        "the stereo match, for exposure changes: off (LSD-SLAM, default), gain, "
+                        "or gain-offset (DSO-style a I + b) (docs/photometric.md)")
     v = p.add_mutually_exclusive_group()
     v.add_argument("--viewer", action="store_true",
                    help="watch the run live in the rerun viewer (spawned; needs "
@@ -270,7 +270,7 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
 
     realtime = bool(getattr(args, "realtime", False))
     backend = not getattr(args, "no_backend", False)
-    affine = bool(getattr(args, "affine", False))
+    affine = str(getattr(args, "affine", "off"))
     info.update(mode="realtime" if realtime else "lockstep", backend=backend, affine=affine)
     system = build_system(rt, seq.camera, pose_source, depth_source, tracking_params=tparams,
                           mapping_params=mparams, groundtruth=gt, seed=getattr(args, "seed", 0),

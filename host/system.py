@@ -57,7 +57,7 @@ from .lie import SE3, Sim3
 from .mapper import MappedDepth
 from .opencl import Runtime
 from .pyramid import FramePyramid, TrackingReference
-from .tracker import DeviceEvaluator, SE3Tracker, TrackerSettings
+from .tracker import DeviceEvaluator, SE3Tracker, affine_settings
 from .tracking.pipeline import TrackingPipeline
 
 
@@ -849,14 +849,16 @@ def build_system(rt: Runtime, camera, pose_source: str = "track", depth_source: 
                  tracking_params: Mapping[str, Any] | None = None,
                  mapping_params: Mapping[str, Any] | None = None,
                  groundtruth: np.ndarray | None = None, seed: int = 0, map_observer=None,
-                 backend: bool = True, threaded: bool = False, affine: bool = False) -> SlamSystem:
+                 backend: bool = True, threaded: bool = False, affine: bool | str = False
+                 ) -> SlamSystem:
     """The system of a run mode by the CLI's names: ``pose_source`` ``track`` | ``groundtruth``
     (with ``groundtruth``: (N, 4, 4) camera-to-world, world = first camera), ``depth_source``
     ``mapping`` (``mapping_params``, ``seed`` of the random initialisation, ``map_observer`` for
     the DepthMap) | ``dataset``. ``backend``: with tracked poses, the pose graph, constraint
     search and relocalisation onto graph keyframes (:mod:`lsdflow.backend`); ``threaded``: the
     back end in its own thread (real-time mode) instead of lock-step. ``affine``: the tracker's
-    affine brightness model (docs/photometric.md)."""
+    brightness model, ``"off"`` (False), ``"gain"`` or ``"gain-offset"`` (True)
+    (docs/photometric.md)."""
     if pose_source not in ("track", "groundtruth"):
         raise ValueError(f"pose_source must be 'track' or 'groundtruth', not {pose_source!r}")
     if depth_source not in ("mapping", "dataset"):
@@ -866,7 +868,7 @@ def build_system(rt: Runtime, camera, pose_source: str = "track", depth_source: 
     if pose_source == "groundtruth" and depth_source == "dataset":
         raise ValueError("dataset depth tracks every frame on depth images; it is not combined "
                          "with ground-truth poses")
-    poses = (TrackerPoses(SE3Tracker(TrackerSettings(affine=affine))) if pose_source == "track"
+    poses = (TrackerPoses(SE3Tracker(affine_settings(affine))) if pose_source == "track"
              else GroundTruthPoses(groundtruth))
     depth = (MappedDepth(mapping_params, seed, map_observer, threaded=threaded)
              if depth_source == "mapping" else DatasetDepth())

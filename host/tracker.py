@@ -152,6 +152,21 @@ class TrackerSettings:
     affine_fit: AffineSettings = AffineSettings()
 
 
+def affine_settings(mode, base: TrackerSettings | None = None) -> TrackerSettings:
+    """``base`` (default settings) with the brightness model ``mode``: ``"off"`` / False,
+    ``"gain"``, ``"gain-offset"`` / True (host/tracking/affine.py MODES)."""
+    from dataclasses import replace
+
+    from .tracking.affine import MODES
+
+    mode = {False: "off", True: "gain-offset"}.get(mode, mode)
+    if mode not in MODES:
+        raise ValueError(f"affine mode must be one of {', '.join(MODES)}, not {mode!r}")
+    base = base or TrackerSettings()
+    return replace(base, affine=mode != "off",
+                   affine_fit=replace(base.affine_fit, offset=mode == "gain-offset"))
+
+
 @dataclass
 class TrackOutcome:
     """Result of tracking one frame against one keyframe."""

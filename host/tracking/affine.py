@@ -16,7 +16,10 @@ i.e. with the weighted means E[.] = sum w . / S, the 2x2 system
 
 ``prior_a`` is in grey levels squared: it compares with the weighted variance of the keyframe
 intensities, so a textureless frame (variance small against it) keeps a near 1 and fits only the
-offset. The result is clamped to ``a_range`` x ``b_range``. The tracker (host/tracker.py) alternates
+offset. With ``offset=False`` (the ``gain`` mode) the model is a gain only, ``a = sum w F /
+sum w K``, ``b = 0``: it needs no variance and is free of the slope's bias (the frame's bilinear
+interpolation lowers the contrast at edges but keeps local means; docs/photometric.md). The
+result is clamped to ``a_range`` x ``b_range``. The tracker (host/tracker.py) alternates
 this fit with the LM pose steps; docs/photometric.md has the scheme and its measurements.
 """
 from __future__ import annotations
@@ -29,6 +32,9 @@ from .types import AFFINE_SUMS
 
 #: the model that changes nothing: the residual stays LSD-SLAM's, bit for bit
 IDENTITY = (1.0, 0.0)
+#: the model's modes (``lsdflow run --affine MODE``): none, a gain only (b = 0, the ratio of the
+#: weighted means), gain and offset (the regularised least-squares fit)
+MODES = ("off", "gain", "gain-offset")
 
 
 @dataclass(frozen=True)
@@ -44,6 +50,8 @@ class AffineSettings:
     refits_per_level: int = 1
     #: smallest change of (a, b) that is worth a pass: |da| * 128 + |db| in grey levels
     min_change: float = 0.5
+    #: False: a gain-only model, a = sum w F / sum w K and b = 0 (module docstring)
+    offset: bool = True
 
 
 def fit_affine(sums: np.ndarray, s: AffineSettings = AffineSettings()) -> tuple[float, float] | None:
@@ -52,6 +60,9 @@ def fit_affine(sums: np.ndarray, s: AffineSettings = AffineSettings()) -> tuple[
     if not (S > 0 and np.isfinite([S, SK, SKK, SF, SKF]).all()):
         return None
     ek, ekk, ef, ekf = SK / S, SKK / S, SF / S, SKF / S
+    if not s.offset:
+        a = ef / ek if ek > 0 else float("nan")
+        return (float(np.clip(a, *s.a_range)), 0.0) if np.isfinite(a) else None
     m00, m01, m11 = ekk + s.prior_a, ek, 1.0 + s.prior_b
     det = m00 * m11 - m01 * m01
     if not (det > 0 and np.isfinite(det)):

@@ -133,6 +133,27 @@ def test_frame_that_is_an_affine_map_of_the_keyframe_has_zero_residual_and_gives
     a, b = fit_affine(plain.sums)
     assert abs(a - GAIN) < 0.02 and abs(b - OFFSET) < 3.0
     assert abs(a - 1.0) < abs(GAIN - 1.0)
+    # the gain-only model: the ratio of the weighted means, which an offset shifts
+    gain, zero = fit_affine(plain.sums, AffineSettings(offset=False))
+    k_mean = plain.sums[33] / plain.sums[32]
+    assert zero == 0.0 and gain == pytest.approx(GAIN + OFFSET / k_mean, rel=1e-6)
+
+
+@pytest.mark.parametrize("variant", ["dataflow", "fused"])
+def test_gain_only_model_recovers_a_pure_gain_exactly(runtime, frame, variant):
+    """A frame 0.75 I (exact in Q8.8): the gain mode's a = sum w F / sum w K is 0.75 to float
+    rounding, and with it the residual is zero."""
+    camera = DYADIC_CAMERA
+    xyzd, iv, inside = _self_keypoints(camera, frame)
+    moved = (np.float32(GAIN) * frame).astype(np.float32)
+    pipe = _pipeline(runtime, variant, 1)
+    R, t = np.eye(3, dtype=np.float32), np.zeros(3, np.float32)
+    kps = LevelKeypoints.upload(runtime.context, 1, xyzd, iv, np.arange(len(xyzd)),
+                                pipe.compute_units, pipe.unroll)
+    fb = frame_buffer(runtime, frame_pixels(moved, True))
+    a, b = fit_affine(pipe.evaluate(kps, fb, camera, R, t).sums, AffineSettings(offset=False))
+    assert (a, b) == (pytest.approx(GAIN, rel=1e-6), 0.0)
+    assert pipe.evaluate(kps, fb, camera, R, t, (GAIN, 0.0)).error == 0.0
 
 
 def test_affine_fit_of_a_flat_frame_keeps_the_gain_and_fits_the_offset():
