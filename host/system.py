@@ -478,6 +478,7 @@ class SlamSystem:
         #: real-time mode: the candidate search in its own thread (None: part of the frame)
         self.relocaliser: BackgroundRelocaliser | None = None
         self._search_failed = True
+        self._searched_blank = False    #: the frame the relocaliser searches is blank
 
     # --- views --------------------------------------------------------------------------------
     @property
@@ -592,8 +593,9 @@ class SlamSystem:
         Real-time mode (:attr:`relocaliser`): the search runs in the background; this frame is
         handed to it when it is free, and the answer, when there is one, is for the frame it
         searched (an earlier one). ``self._search_failed`` tells :meth:`_lost` whether a search
-        has answered that nothing tracks (only then may dataset depth re-initialise a keyframe at
-        the kept pose: not while the answer may still be a known keyframe)."""
+        has answered that nothing tracks a frame with texture (only then may dataset depth
+        re-initialise a keyframe at the kept pose: not while the answer may still be a known
+        keyframe, nor because a blank frame tracked on none)."""
         if self.relocaliser is None:
             found = best_relocalisation(self.tracker, self.tracking, pyramid,
                                         self._relocalisation_candidates())
@@ -602,8 +604,9 @@ class SlamSystem:
         answer = self.relocaliser.take()
         if answer is not None and answer[1] is not None:
             return (*answer[1], answer[0])
-        self._search_failed = answer is not None
-        self.relocaliser.submit(frame.index, pyramid, self._relocalisation_candidates())
+        self._search_failed = answer is not None and not self._searched_blank
+        if self.relocaliser.submit(frame.index, pyramid, self._relocalisation_candidates()):
+            self._searched_blank = self.policy.blank(frame.image)
         return None
 
     def _reposition_candidate(self, pyramid, frame_world: Sim3):

@@ -129,6 +129,32 @@ def test_realtime_relocalises_in_the_background(loop_path, tmp_path):
     assert not frames[-1]["lost"]
 
 
+def test_background_search_answers_a_later_frame_and_holds_off_reinitialisation(runtime, loop_path):
+    """The relocaliser thread made deterministic (lock-step, waited for after every frame), with
+    dataset depth: the first frame after the white ones is searched in the background (flagged
+    lost, and not re-initialised as a keyframe at the stale pose although it has depth and
+    texture: the answer may still be a known keyframe); tracking resumes on the next frame from
+    that answer."""
+    from lsdflow.system import BackgroundRelocaliser
+
+    seq = open_sequence(loop_path)
+    system = build_system(runtime, seq.camera, "track", "dataset")
+    system.relocaliser = BackgroundRelocaliser(runtime, None, system.tracker)
+    for i in range(FRAMES):
+        f = seq[i]
+        if WHITE_FROM <= i < WHITE_FROM + 10:
+            f = dataclasses.replace(f, image=np.full_like(f.image, 255))
+        system.process(f)
+        system.relocaliser.wait()
+    system.close()
+    recs = system.records
+    end = WHITE_FROM + 10
+    assert [r.index for r in recs if r.lost] == list(range(WHITE_FROM, end + 1))
+    assert not any(r.reinitialised for r in recs), "no keyframe at the stale pose"
+    assert [(r["frame"], r["searched_frame"]) for r in system.relocalisations] == [(end + 1, end)]
+    assert recs[end + 1].relocalised
+
+
 @pytest.fixture(scope="module")
 def covered_run(runtime, loop_path):
     """A monocular run: frames 0 .. COVER_FROM - 1, ten black frames, then the images of frames
