@@ -114,17 +114,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("synth", help="render a synthetic sequence in TUM RGB-D layout")
     p.add_argument("outdir", type=Path)
-    p.add_argument("--frames", type=int, default=60)
+    from . import synth as S
     from .synth import MOTIONS
+    p.add_argument("--frames", type=int, default=60,
+                   help=f"frames to render (1 to {S.MAX_FRAMES}; default 60)")
     p.add_argument("--motion", choices=MOTIONS, default="xyz")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="pixel noise (grey levels)")
-    p.add_argument("--size", default="640x480", metavar="WxH")
+    p.add_argument("--seed", type=int, default=0, help="scene and noise seed (>= 0; default 0)")
+    p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA",
+                   help=f"pixel noise (grey levels, 0 to {S.MAX_NOISE_SIGMA:g}; default 0)")
+    p.add_argument("--size", default="640x480", metavar="WxH",
+                   help=f"image size, each side a multiple of 16 from {S.MIN_SIDE} to {S.MAX_SIDE} "
+                        "(default 640x480)")
     p.add_argument("--exposure-jitter", type=float, default=0.0, metavar="G",
                    help="per-frame gain exp(N(0, G)) and offset N(0, 4G) grey levels, written to "
-                        "exposure.txt (default 0: off)")
+                        f"exposure.txt (0 to {S.MAX_EXPOSURE_JITTER:g}; default 0: off)")
     p.add_argument("--blur", type=int, default=1, metavar="N",
-                   help="motion blur: mean of N renders over each frame interval (default 1: off)")
+                   help=f"motion blur: mean of N renders over each frame interval (1 to {S.MAX_BLUR}; "
+                        "default 1: off)")
     p.add_argument("--overwrite", action="store_true")
 
     p = sub.add_parser("bench", help="benchmark a core and print numbers")
