@@ -384,3 +384,34 @@ def test_back_end_keeps_the_better_informed_direction_of_each_test():
     assert backend._edges_of(res) == [weak, strong, fallback]
     with pytest.raises(ValueError, match="edge_policy"):
         Backend(None, CAM, 1, 1, edge_policy="one")
+
+
+def test_back_end_final_retrack_retests_moved_keyframes_only():
+    """lsdflow.backend.Backend.retrack (facts 11.1, run at the end of a sequence): a keyframe whose
+    optimised pose moved since its search is searched again without the parent test (here: from
+    the corrected estimate its loop to keyframe 0 now passes, one edge enters and the graph is
+    optimised); keyframes that did not move and the first keyframe are not re-tested."""
+    from lsdflow.backend import Backend
+
+    truth = {0: Sim3(), 1: Sim3(t=[0.4, 0.0, 0.0]), 2: Sim3(t=[0.1, 0.0, 0.05])}
+    backend = Backend(None, CAM, 1, 1, appearance=False, close_test=False, min_index=0)
+    align = FakeAligner(truth, basin=0.2)
+    backend._align = lambda: align
+    off = Sim3.exp([0.3, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0])      # where keyframe 2 was searched from
+    for k in range(3):
+        backend.graph.add_keyframe(k, truth[k])
+        backend._views[k] = _kf(k, truth[k], parent=k - 1 if k else None)
+        backend.initial_poses[k] = truth[k]
+        backend._searched_at[k] = truth[k] @ off if k == 2 else truth[k]
+        if k:
+            backend.graph.add_edge(k - 1, k, truth[k - 1].inverse() @ truth[k], INFO, kind="parent")
+    assert backend.retrack() == 1
+    assert [c[:2] for c in align.calls] == [(2, 0), (0, 2)] * 3    # 2 vs 0, three stages
+    (e,) = [e for e in backend.graph.edges() if e.kind == "constraint"]
+    assert {e.a, e.b} == {0, 2} and _close(e.measurement, truth[e.a].inverse() @ truth[e.b], 1e-9)
+    st = backend.stats
+    assert st.retrack_edges == 1 and st.optimizations == 1 and st.searches[-1]["retrack"]
+    assert backend.take_poses() is not None
+    # nothing moved since: a second pass tests nothing
+    align.calls.clear()
+    assert backend.retrack() == 0 and align.calls == []
