@@ -311,6 +311,9 @@ def test_affine_model_off_is_bit_identical_to_the_plain_tracker(rt, camera, keyf
 # ------------------------------------------------------------- end to end, jittered render ----
 #: frames of the jittered render (320x240, xyz motion, exposure jitter 0.2, seed 1)
 JITTER_FRAMES = 16
+#: mode -> bound of ATE(mode) / ATE(off): measured 18.93 mm off, gain 12.21 mm (0.64),
+#: gain-offset 7.73 mm (0.41) on 2026-12-17 (AMD EPYC, PoCL 3.0)
+JITTER_RATIO = {"gain": 0.8, "gain-offset": 0.5}
 
 
 @pytest.fixture(scope="module")
@@ -323,7 +326,7 @@ def jittered(tmp_path_factory):
     return open_sequence(path)
 
 
-def _vo_ate(rt, seq, affine: bool) -> float:
+def _vo_ate(rt, seq, affine) -> float:
     from lsdflow.evaluate import evaluate_trajectory
     from lsdflow.system import build_system
 
@@ -341,9 +344,9 @@ def _vo_ate(rt, seq, affine: bool) -> float:
 
 def test_affine_model_lowers_the_error_on_a_jittered_render(rt, jittered):
     """Monocular VO (tracking, mapping with the stereo match, keyframes) on a render whose every
-    frame has its own gain exp(N(0, 0.2)) and offset N(0, 0.8): the model lowers the ATE.
-    Measured 7.73 mm with it, 18.93 mm without (2026-12-17, AMD EPYC, PoCL 3.0, ratio 0.41);
-    held to a ratio of 0.5 (a model that did nothing would give 1)."""
-    off = _vo_ate(rt, jittered, False)
-    on = _vo_ate(rt, jittered, True)
-    assert on < 0.5 * off, f"ATE with the model {on * 1e3:.2f} mm, without {off * 1e3:.2f} mm"
+    frame has its own gain exp(N(0, 0.2)) and offset N(0, 0.8): both models lower the ATE
+    (JITTER_RATIO; a model that did nothing would give a ratio of 1)."""
+    off = _vo_ate(rt, jittered, "off")
+    for mode, ratio in JITTER_RATIO.items():
+        on = _vo_ate(rt, jittered, mode)
+        assert on < ratio * off, f"ATE with {mode} {on * 1e3:.2f} mm, without {off * 1e3:.2f} mm"
