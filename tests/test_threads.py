@@ -13,6 +13,8 @@ One rendered 24-frame loop at 160x128, shared by the tests.
 """
 from __future__ import annotations
 
+import copy
+import pickle
 import shutil
 
 import cv2
@@ -55,6 +57,10 @@ def test_depth_is_decoded_on_first_read_with_the_eager_values(seq_dir):
     np.testing.assert_array_equal(f.depth, raw.astype(np.float32) / np.float32(5000.0))
     assert f.depth_loaded and f.depth.dtype == np.float32
     assert f.grey is not None and np.array_equal(f.grey.astype(np.float32), f.image)
+    g = seq[6]      # a frame still holding its depth loader pickles and copies with its depth
+    for h in (pickle.loads(pickle.dumps(g)), copy.deepcopy(g)):
+        assert h.depth_loaded and np.array_equal(h.depth, seq[6].depth)
+        assert h.grey is None or np.array_equal(h.grey.astype(np.float32), h.image)
 
 
 def test_pyramid_from_the_kept_grey_image_is_the_float_images(runtime, seq_dir):

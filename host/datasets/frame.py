@@ -72,6 +72,15 @@ class Frame:
             raise ValueError(f"frame depth must be float32 {shape}, got {depth.dtype} {depth.shape}")
         return depth
 
+    def __getstate__(self) -> dict:
+        """Pickling and deep copies: a pending depth is decoded first (a loader and its lock do
+        not pickle)."""
+        state = dict(self.__dict__)
+        state["_depth"] = self.depth
+        state["_depth_loader"] = None
+        state.pop("_depth_lock", None)
+        return state
+
     @property
     def depth_loaded(self) -> bool:
         """Whether ``depth`` is known without decoding anything (eager, or already loaded)."""
