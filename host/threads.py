@@ -118,6 +118,25 @@ class RunTiming:
         return out
 
 
+def stop_workers(system) -> None:
+    """After a failure mid-run (a bad frame, an interrupt): end the system's worker threads (back
+    end, relocaliser, mapping) without their end-of-sequence work, errors of their own ignored.
+    A worker left inside OpenCL or OpenCV when the interpreter shuts down aborts the process
+    (``terminate called without an active exception``: exit 134 or 139 instead of the error's
+    2). Each joins after the item it is on."""
+    backend = getattr(system, "backend", None)
+    if backend is not None:
+        backend.final_retrack = False
+    for worker in (backend, getattr(system, "relocaliser", None),
+                   getattr(system, "depth_source", None)):
+        if worker is None or not hasattr(worker, "close"):
+            continue
+        try:
+            worker.close()
+        except Exception:  # noqa: BLE001 (the run's own error is the one to report)
+            pass
+
+
 def run_lockstep(system, sequence, progress=None, observer=None) -> RunTiming:
     """Every frame, in order, tracked then mapped (see the module docstring). ``observer`` (e.g.
     :class:`lsdflow.viewer.RerunViewer`; None: off, no cost) is told ``on_frame(system, frame,
@@ -139,6 +158,9 @@ def run_lockstep(system, sequence, progress=None, observer=None) -> RunTiming:
         system.close()
         if observer is not None:
             observer.on_close(system)
+    except BaseException:
+        stop_workers(system)
+        raise
     finally:
         reader.close()
     timing.wall_s = time.perf_counter() - t0
@@ -207,6 +229,9 @@ def run_realtime(system, sequence, paced: bool = True, progress=None, observer=N
         system.close()
         if observer is not None:
             observer.on_close(system)
+    except BaseException:
+        stop_workers(system)
+        raise
     finally:
         reader.close()
     timing.wall_s = time.perf_counter() - t0

@@ -529,3 +529,19 @@ def test_bench_error_exits_2_from_a_fresh_process(small, tmp_path):
                            "--frames", "3", "--json"], capture_output=True, text=True, timeout=300)
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert proc.returncode == 2 and len(lines) == 1 and "no tracked frame" in lines[0], proc.stderr
+
+
+def test_a_failed_run_leaves_no_worker_thread_running(small, tmp_path, capfd):
+    """After a run stops on a bad frame, no thread it started (back end, relocaliser, mapping)
+    is still alive: one left inside a Sim(3) search (OpenCL) when the interpreter shut down
+    aborted the process after the error line (exit 134 or 139 instead of 2; fr1/xyz with a
+    corrupt PNG at frame 30: 3 runs in 3, later 1 in 3 under load). threads.stop_workers."""
+    import threading
+
+    seq, out = copy_seq(small, tmp_path / "s"), tmp_path / "out"
+    last = sorted((seq / "rgb").glob("*.png"))[-1]
+    last.write_bytes(last.read_bytes()[:100])
+    before = set(threading.enumerate())
+    assert_clean_error(run(seq, out), capfd, out, str(last))
+    left = [t.name for t in set(threading.enumerate()) - before if t.is_alive()]
+    assert left == [], f"threads still running: {left}"
