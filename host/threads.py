@@ -2,6 +2,10 @@
 
 * Frames are read and undistorted ahead in their own thread (:class:`FrameReader`, a bounded
   queue), in both modes: reading a PNG and undistorting it no longer runs in series with tracking.
+  Depth images are decoded there only when the system tracks on them (dataset depth); a
+  monocular run decodes its keyframes' alone, on first use (:mod:`lsdflow.datasets.frame`).
+  The device pyramid is built by the tracking thread from the reader's uint8 image (building it
+  ahead on a queue of the reader's own was measured and not kept: docs/performance.md).
 * **Lock-step** (the default of ``lsdflow run`` and of the tests): every frame is tracked, then
   mapped until the mapping queue is empty (LSD-SLAM's dataset runner with hz = 0: tracking waits
   for mapping); the back end (constraint search, optimisation) runs to completion on each finished
