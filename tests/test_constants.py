@@ -165,3 +165,30 @@ def test_lsd_slam_value_outside_constants_py_equals_the_facts_sheet(where, table
 ])
 def test_comparison_rejects_near_misses(host, table, same):
     assert _same(host, table) is same
+
+
+# ------------------------------------------------------- no LSD-SLAM literal inline in kernels ----
+#: Literals of LSD-SLAM values distinctive enough that, in a kernel's code, they can only be that
+#: value: each must come from kernels/common/lsd_constants.h (pinned above), not be typed inline.
+#: (Common numbers such as 0.5f, 2.0f, 3.0f, 4.0f, 5.0f are formula structure and not listed.)
+_INLINE_LSD_LITERALS = ("20.0f", "0.7f", "1.4f", "0.001f", "10000.0f", "255.0f", "2.1f", "3.1f",
+                        "1300.0f", "1600.0f", "0.005625f", "1.01f", "1.1f", "0.125f", "250.0f",
+                        "0.09f", "30.0f", "0.0001f", "1e-10f")
+
+
+def _code_without_comments(text: str) -> str:
+    text = re.sub(r"/\*.*?\*/", " ", text, flags=re.DOTALL)
+    return re.sub(r"//[^\n]*", " ", text)
+
+
+def test_kernels_take_lsd_slam_values_from_the_constants_header():
+    found = []
+    for path in sorted(kernel_dir().rglob("*")):
+        if path.suffix not in (".cl", ".h") or path == HEADER:
+            continue
+        code = _code_without_comments(path.read_text())
+        for lit in _INLINE_LSD_LITERALS:
+            if re.search(rf"(?<![\w.]){re.escape(lit)}(?!\w)", code):
+                found.append(f"{path.relative_to(kernel_dir())}: {lit}")
+    assert not found, ("LSD-SLAM values typed inline (use an LSD_* define of lsd_constants.h, "
+                       f"pinned by tests/lsd_facts_table.py): {found}")
