@@ -127,8 +127,11 @@ class VideoSequence(ImageSequence):
         self._setup(stamps, undistorter, None, groundtruth=groundtruth)
 
     def _open(self) -> cv2.VideoCapture:
-        cap, messages = quietly(lambda: cv2.VideoCapture(str(self.path), cv2.CAP_ANY,
-                                                         _OPEN_PARAMS))
+        if _OPEN_PARAMS:
+            cap, messages = quietly(lambda: cv2.VideoCapture(str(self.path), cv2.CAP_ANY,
+                                                             _OPEN_PARAMS))
+        else:  # an OpenCV without open parameters
+            cap, messages = quietly(lambda: cv2.VideoCapture(str(self.path)))
         if not cap.isOpened():
             cap.release()
             why = f": {_reason(messages)}" if messages else ""
