@@ -89,10 +89,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "lock-step, tracking waits for mapping)")
     p.add_argument("--no-backend", action="store_true",
                    help="visual odometry only: no pose graph, loop closure or relocalisation")
-    p.add_argument("--affine", choices=("off", "gain", "gain-offset"), default="off",
+    p.add_argument("--affine", choices=("off", "gain", "gain-offset"), default="gain",
                    help="brightness model of each frame against its keyframe, in tracking and "
-                        "the stereo match, for exposure changes: off (LSD-SLAM, default), gain, "
-                        "or gain-offset (DSO-style a I + b) (docs/photometric.md)")
+                        "the stereo match, for exposure changes: gain (default), gain-offset "
+                        "(DSO-style a I + b) or off (LSD-SLAM's brightness constancy) "
+                        "(docs/photometric.md)")
     v = p.add_mutually_exclusive_group()
     v.add_argument("--viewer", action="store_true",
                    help="watch the run live in the rerun viewer (spawned; needs "
@@ -276,7 +277,7 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
 
     realtime = bool(getattr(args, "realtime", False))
     backend = not getattr(args, "no_backend", False)
-    affine = str(getattr(args, "affine", "off"))
+    affine = str(getattr(args, "affine", "gain"))
     info.update(mode="realtime" if realtime else "lockstep", backend=backend, affine=affine)
     system = build_system(rt, seq.camera, pose_source, depth_source, tracking_params=tparams,
                           mapping_params=mparams, groundtruth=gt, seed=getattr(args, "seed", 0),
