@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -537,6 +538,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("lsdflow: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of stdout went away (``lsdflow bench --json | head``): stop quietly, as
+        # command-line tools do; stdout is pointed at devnull so the interpreter's final flush
+        # does not raise again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

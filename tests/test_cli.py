@@ -363,3 +363,14 @@ def test_bench_passes_the_sequence_options_on(small_seq, tmp_path, capfd):
     rc = main(["bench", "--what", "mapping", str(small_seq), "--frames", "2", "--repeats", "1",
                "--reference-frames", "0", "--groundtruth", str(gt)])
     assert_clean_error(rc, capfd, None, "other_gt.txt")
+
+
+def test_closed_stdout_pipe_stops_quietly():
+    """``lsdflow params | head -0``: the reader is gone before the first write; the command stops
+    with the shell's SIGPIPE status and no traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "lsdflow", "params"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    proc.stdout.close()             # before the interpreter has even imported lsdflow
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert err == ""
