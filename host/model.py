@@ -191,7 +191,7 @@ class TrackingDesignPoint:
 
     def with_compute_rate(self, rate: Any) -> "TrackingDesignPoint":
         """The same point with all four compute stages at ``rate`` (e.g. "1/2")."""
-        r = parse_rate(rate, "tracking compute rate")
+        r = parse_rate(rate, "tracking compute_rate")
         return replace(self, **{n: r for n in _TRACK_RATES})
 
     def as_json(self) -> dict:
@@ -764,6 +764,37 @@ def _overrides(args) -> tuple[dict, dict]:
     return t, m
 
 
+#: design-point fields (as ParamError names them) -> the flags of lsdflow model that set them
+_FIELD_FLAGS = {
+    "level_ratio": ("--level-ratio",),
+    "tracking clock_mhz": ("--track-clock", "--clock"),
+    "mapping clock_mhz": ("--map-clock", "--clock"),
+    "tracking compute_rate": ("--track-rate",),
+    "tracking pipeline_depth_cycles": ("--track-depth",),
+    "tracking call_overhead_cycles": ("--track-overhead",),
+    "mapping slow_rate": ("--map-slow-rate",),
+    "mapping fast_rate": ("--map-fast-rate",),
+    "mapping post_rate": ("--map-post-rate",),
+    "mapping scan_setup_cycles": ("--map-scan-setup",),
+    "mapping pipeline_depth_cycles": ("--map-depth",),
+    "mapping call_overhead_cycles": ("--map-overhead",),
+    **{f"tracking {stage}_rate": ("--track-stage", "--track-rate")
+       for stage in ("project", "interp", "error", "lsg")},
+}
+
+
+def _flag_message(message: str, args) -> str:
+    """``tracking clock_mhz = 0.0: ...`` -> ``--clock = 0.0: ...`` when a flag set that field (the
+    first of its flags the user gave); other messages unchanged."""
+    for field, flags in sorted(_FIELD_FLAGS.items(), key=lambda kv: -len(kv[0])):
+        if message.startswith(field + " "):
+            given = [f for f in flags if getattr(args, f[2:].replace("-", "_"), None) not in
+                     (None, [])]
+            if given:
+                return given[0] + message[len(field):]
+    return message
+
+
 def format_result(result: dict) -> str:
     """A short human-readable summary of :func:`cmd_model`'s result."""
     lines = [f"model of {result['stats']}"]
@@ -795,7 +826,10 @@ def format_result(result: dict) -> str:
 def main_model(args) -> int:
     """Handler of ``lsdflow model`` (args from :func:`add_model_arguments`)."""
     t, m = _overrides(args)
-    result = cmd_model(args.stats, args.what, t, m, args.level_ratio)
+    try:
+        result = cmd_model(args.stats, args.what, t, m, args.level_ratio)
+    except ParamError as exc:   # name the flag the user typed, not the design point's field
+        raise ParamError(_flag_message(str(exc), args)) from None
     print(json.dumps(result) if args.json else format_result(result))
     return 0
 

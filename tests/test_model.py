@@ -350,3 +350,24 @@ def test_bad_stats(tmp_path):
     p = add_model_arguments(argparse.ArgumentParser())
     with pytest.raises(ParamError, match="--track-stage 'proj=1/2'"):
         main_model(p.parse_args([str(tmp_path / "s.json"), "--track-stage", "proj=1/2"]))
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--clock", "0"], "--clock = 0.0: must be a number > 0"),
+    (["--track-clock", "-3"], "--track-clock = -3.0: must be a number > 0"),
+    (["--map-clock", "nan"], "--map-clock = nan: must be a number > 0"),
+    (["--track-rate", "0"], "--track-rate = '0': a rate must be > 0"),
+    (["--track-stage", "lsg=fast"], "--track-stage = 'fast': expected a rate"),
+    (["--map-slow-rate=-1/5"], "--map-slow-rate = '-1/5': a rate must be > 0"),
+    (["--track-depth", "-5"], "--track-depth = -5: must be an integer >= 0"),
+    (["--map-overhead", "-1"], "--map-overhead = -1: must be an integer >= 0"),
+    (["--level-ratio", "2"], "--level-ratio = '2': must be <= 1"),
+])
+def test_bad_flags_are_named_as_typed(tmp_path, flags, message):
+    """lsdflow model's errors name the command-line flag, not the design point's field."""
+    path = tmp_path / "stats.json"
+    path.write_text(json.dumps(_small_stats()))
+    args = add_model_arguments(argparse.ArgumentParser()).parse_args([str(path), *flags])
+    with pytest.raises(ParamError) as exc:
+        main_model(args)
+    assert str(exc.value).startswith(message), str(exc.value)
