@@ -144,6 +144,8 @@ def add_parser(sub, add_sequence_args, add_device_args) -> None:
     p.add_argument("--pose-source", choices=("track", "groundtruth"), default="track")
     p.add_argument("--depth-source", choices=("mapping", "dataset"), default="mapping")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--affine", choices=("off", "gain", "gain-offset"), default="gain",
+                   help="brightness model, as lsdflow run --affine (docs/photometric.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_sequence_args(p)
     add_device_args(p)
