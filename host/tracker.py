@@ -23,12 +23,13 @@ Loop, per level l = 4 .. 1 (facts 4.6), with T the pose keyframe -> frame:
 Good/bad counts, usage and the per-keypoint good flags (refPixelWasGood, at level 1) come from
 the LAST evaluation, which may belong to a rejected step, exactly as in LSD-SLAM.
 
-Affine brightness (beyond LSD-SLAM, ``TrackerSettings.affine``; docs/photometric.md): the
-frame's gain and offset (a, b) against the keyframe enter the residual, r = (a I_kf + b) - I_frame.
-They alternate with the pose: at the start of every level, after step 1, (a, b) is re-fitted in
-closed form from that evaluation's sums (host/tracking/affine.py) and the pose evaluated again
-with it; the new model is kept only if the error drops. The LM iterations then run with (a, b)
-fixed. Off (the default), (a, b) stays (1, 0) and every pass is LSD-SLAM's, bit for bit.
+Brightness model (beyond LSD-SLAM, ``TrackerSettings.affine``, :func:`affine_settings`;
+docs/photometric.md): the frame's gain a (and, in the gain-offset mode, offset b) against the
+keyframe enter the residual, r = (a I_kf + b) - I_frame. They alternate with the pose: at the
+start of every level, after step 1, (a, b) is re-fitted in closed form from that evaluation's
+sums (host/tracking/affine.py) and the pose evaluated again with it; the new model is kept only
+if the error drops. The LM iterations then run with (a, b) fixed. Off (the default here), (a, b)
+stays (1, 0) and every pass is LSD-SLAM's, bit for bit.
 
 Sim(3) differs only in its data (facts 5): 7 tangent entries (v, w, sigma), the Sim(3) core's
 normal equations normalised by the photometric plus depth residual count, up to 5, 20, 50, 100,
