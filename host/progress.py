@@ -1,4 +1,13 @@
-"""A small progress bar for long runs (stderr; redrawn in place on a terminal, sparse lines otherwise)."""
+"""A small progress bar for long runs (stderr; redrawn in place on a terminal, sparse lines otherwise).
+
+Writes go through :data:`lsdflow.imageio.STDERR_LOCK`, held while another thread captures file
+descriptor 2 around an image decode (a line written inside that window would be taken for the
+decoder's complaint: a good image reported unreadable). The bar is drawn by the tracking thread,
+which must not wait for a decode (a few ms each time, for nothing but a repaint): an
+intermediate repaint is skipped when the lock is busy (the next update draws the bar again), and
+only the last line of a run (and :meth:`Progress.close`) waits for the lock, so it always
+appears.
+"""
 from __future__ import annotations
 
 import sys
@@ -17,6 +26,22 @@ class Progress:
         self.t0 = time.perf_counter()
         self.done = 0
         self._last_line = -1.0
+        #: intermediate repaints skipped because another thread held the stderr lock
+        self.skipped = 0
+
+    def _write(self, text: str, wait: bool) -> bool:
+        """Write ``text`` and flush, under :data:`STDERR_LOCK` (never inside another thread's
+        capture of fd 2). ``wait=False``: give up at once when the lock is busy; returns whether
+        it was written."""
+        if not STDERR_LOCK.acquire(blocking=wait):
+            self.skipped += 1
+            return False
+        try:
+            self.stream.write(text)
+            self.stream.flush()
+        finally:
+            STDERR_LOCK.release()
+        return True
 
     def update(self, done: int | None = None, note: str = "") -> None:
         self.done = self.done + 1 if done is None else done
@@ -27,24 +52,19 @@ class Progress:
         rate = self.done / elapsed if elapsed > 0 else 0.0
         eta = (self.total - self.done) / rate if rate > 0 else 0.0
         frac = self.done / self.total
+        last = self.done >= self.total
         if self.tty:
             width = 30
             bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
             line = (f"\r{self.label} [{bar}] {self.done}/{self.total} {rate:5.1f}/s "
                     f"eta {eta:4.0f}s {note}")
-            with STDERR_LOCK:  # not inside another thread's capture of fd 2 (imageio)
-                self.stream.write(line[:120].ljust(120) if len(line) < 120 else line[:120])
-                if self.done >= self.total:
-                    self.stream.write("\n")
-                self.stream.flush()
-        elif self.done >= self.total or now - self._last_line > 5.0:
-            self._last_line = now
-            with STDERR_LOCK:
-                self.stream.write(f"{self.label}: {self.done}/{self.total} ({rate:.1f}/s) {note}\n")
-                self.stream.flush()
+            line = line[:120].ljust(120) if len(line) < 120 else line[:120]
+            self._write(line + ("\n" if last else ""), wait=last)
+        elif last or now - self._last_line > 5.0:
+            if self._write(f"{self.label}: {self.done}/{self.total} ({rate:.1f}/s) {note}\n",
+                           wait=last):
+                self._last_line = now
 
     def close(self) -> None:
         if self.enabled and self.tty and self.done < self.total:
-            with STDERR_LOCK:
-                self.stream.write("\n")
-                self.stream.flush()
+            self._write("\n", wait=True)
