@@ -292,7 +292,8 @@ def cmd_run(args, sequence=None, quiet: bool | None = None) -> dict:
     if want_viewer:
         from .viewer import RerunViewer
 
-        viewer = RerunViewer(seq.camera, save=viewer_save, spawn=viewer_save is None)
+        viewer = RerunViewer(seq.camera, save=viewer_save, spawn=viewer_save is None,
+                             threaded=realtime)  # real time: tracking must not wait for it
     try:
         timing = (run_realtime if realtime else run_lockstep)(system, seq, progress=progress,
                                                               observer=viewer)

@@ -12,10 +12,10 @@ It is an *observer*: :func:`lsdflow.threads.run_lockstep` / ``run_realtime`` cal
 observer is None and rerun is never imported (``tests/test_viewer.py`` checks both). The observer
 only reads the system (the keyframe store, the current keyframe's tracking reference, the finished
 keyframes' depth, the back end's graph): a run writes the same trajectory.txt and keyframes.txt
-with it as without it, byte for byte. The hook, in the tracking thread after a frame's tracking,
-only hands a snapshot of what changed to the viewer's own logging thread, which converts and
-logs it (see :class:`RerunViewer`). Both times per frame are in ``stats.json`` (``run.viewer``:
-``hook_ms_*``, ``logging_ms_*``).
+with it as without it, byte for byte. The hook, in the tracking thread after a frame's tracking
+and mapping, takes a snapshot of what changed and logs it; in real-time mode a logging thread of
+the viewer's own does the logging (see :class:`RerunViewer`). Its times per frame are in
+``stats.json`` (``run.viewer``: ``hook_ms_*``, ``logging_ms_*``, ``logging_cpu_ms_*``).
 
 Entities (rerun entity paths), on the timelines ``frame`` (the input frame index) and ``time``
 (the frame's timestamp: a date when it is one, seconds since the epoch after 1973 as in TUM and
@@ -26,11 +26,11 @@ EuRoC, else a duration in seconds):
   its pinhole at ``world/camera/image`` (a frustum) and the current frame there (Image, grey);
 * ``world/trajectory``: every frame's camera position so far (one line strip), redrawn from the
   keyframe store whenever the back end moves keyframes;
-* ``world/keyframes/<id>``: a finished keyframe's pose (Transform3D: rotation and translation;
-  logged again whenever the pose graph moves it) with its frustum (``.../frustum``) and its
-  semi-dense points (``.../points``, Points3D, grey): the points of :mod:`lsdflow.pointcloud`
-  (the same filter as ``map.ply``) in the keyframe's frame scaled by its Sim(3) scale, so that the
-  transform places them in world coordinates, exactly where ``map.ply`` has them;
+* ``world/keyframes/<id>``: a finished keyframe's Sim(3) pose (Transform3D: x -> s R x + t;
+  logged again whenever the pose graph moves or rescales it) with its frustum (``.../frustum``)
+  and its semi-dense points (``.../points``, Points3D, grey): the points of
+  :mod:`lsdflow.pointcloud` (the same filter as ``map.ply``) in the keyframe's camera frame, which
+  the transform places in world coordinates, exactly where ``map.ply`` has them;
 * ``world/graph/constraints``: the accepted constraint (loop-closure) edges of the pose graph,
   segments between keyframe positions;
 * ``keyframe/idepth``: the current keyframe's inverse depth as tracking uses it, colour-mapped
@@ -52,7 +52,7 @@ import numpy as np
 
 from .errors import InputError
 from .lie import Sim3
-from .pointcloud import keyframe_points
+from .pointcloud import ABS_DEPTH_VAR_TH, SCALED_DEPTH_VAR_TH, keyframe_points
 
 #: The rerun-sdk the viewer is written and tested against (pyproject's ``viewer`` extra).
 MIN_RERUN = (0, 46)
@@ -144,13 +144,28 @@ def idepth_range(reference) -> float:
     return 2.0 * m if np.isfinite(m) and m > 0 else 2.0
 
 
+#: The scale above which a keyframe's point set depends on its Sim(3) scale: the map.ply filter's
+#: world-unit bound σ² d⁴ s² <= ABS_DEPTH_VAR_TH is implied by σ² d⁴ <= SCALED_DEPTH_VAR_TH
+#: while s² <= ABS_DEPTH_VAR_TH / SCALED_DEPTH_VAR_TH (s <= 10).
+SCALE_BINDS = float(np.sqrt(ABS_DEPTH_VAR_TH / SCALED_DEPTH_VAR_TH))
+
+
 def keyframe_cloud(kf, camera) -> tuple[np.ndarray, np.ndarray]:
-    """A finished keyframe's semi-dense points in its own camera frame times its Sim(3) scale,
-    float32 (N, 3), and their grey values (N,) uint8: :func:`lsdflow.pointcloud.keyframe_points`
-    (the map.ply filter, which needs the scale) with the rotation and translation left to the
-    keyframe's Transform3D, so ``kf.pose.R @ p + kf.pose.t`` are the map.ply points."""
-    pts, grey = keyframe_points(kf.idepth, kf.var, kf.image, camera, Sim3(None, None, kf.pose.s))
+    """A finished keyframe's semi-dense points in its own camera frame (keyframe units), float32
+    (N, 3), and their grey values (N,) uint8: :func:`lsdflow.pointcloud.keyframe_points` (the
+    map.ply filter at the keyframe's scale) with the whole Sim(3) pose left to the keyframe's
+    Transform3D (:func:`sim3_transform`), so ``kf.pose.act(p)`` are the map.ply points and a pose
+    graph optimisation that moves or rescales the keyframe moves them without recomputing."""
+    s = kf.pose.s
+    pts, grey = keyframe_points(kf.idepth, kf.var, kf.image, camera, Sim3(),
+                                abs_var_th=ABS_DEPTH_VAR_TH / (s * s))
     return pts.astype(np.float32), grey
+
+
+def points_need_refresh(old_scale: float, new_scale: float) -> bool:
+    """Whether a keyframe whose scale changed needs its points recomputed (the filter's
+    world-unit bound can pass a different set of points), not only its transform logged."""
+    return old_scale != new_scale and max(old_scale, new_scale) > SCALE_BINDS
 
 
 def frame_positions(frames, keyframe_poses: dict) -> list[np.ndarray]:
@@ -194,17 +209,23 @@ class RerunViewer:
     """Streams a run to rerun (see the module docstring). ``save``: write a recording to this
     path instead of spawning the viewer.
 
-    The hook (:meth:`on_frame`, in the tracking thread) only takes a :class:`_Snapshot` of what
-    changed (identity checks, a list append); a logging thread of its own converts and logs it
-    (images, inverse depth, point clouds: the costly part), so tracking does not wait for rerun.
-    If the logging thread falls ``QUEUE_FRAMES`` frames behind, a frame's image and camera are
-    skipped (counted: ``frames_skipped``); keyframes, their points and poses never are (the next
-    snapshot carries them)."""
+    The hook (:meth:`on_frame`, in the tracking thread) takes a :class:`_Snapshot` of what
+    changed (identity checks, a list append); converting and logging it (images, inverse depth,
+    point clouds: the costly part) is :meth:`_log`.
+
+    * ``threaded=False`` (lock-step): :meth:`_log` runs in the hook, after the frame's tracking
+      and mapping, so tracking itself runs alone, as without the viewer; the frame rate pays
+      the logging time. (A logging thread was measured to cost more on a 2-core machine:
+      tracking's many short OpenCL waits then re-take the GIL behind the logging thread.)
+    * ``threaded=True`` (real-time mode, where tracking must not wait): a logging thread of its
+      own logs the snapshots; when it falls ``QUEUE_FRAMES`` frames behind, a frame's image and
+      camera are skipped (counted: ``frames_skipped``); keyframes, their points and poses never
+      are (the next snapshot carries them)."""
 
     QUEUE_FRAMES = 4
 
     def __init__(self, camera, *, save: str | os.PathLike | None = None, spawn: bool = False,
-                 application_id: str = "lsdflow"):
+                 threaded: bool = False, application_id: str = "lsdflow"):
         rr = require_rerun("--viewer-save" if save is not None else "--viewer")
         self.rr = rr
         self.camera = camera
@@ -241,10 +262,13 @@ class RerunViewer:
         self._pending: list = []                 #: keyframe items of skipped snapshots
         self._static()
         _turbo()    # matplotlib's colour map, loaded here rather than in the first frame's log
-        self._queue: queue.Queue = queue.Queue(maxsize=self.QUEUE_FRAMES)
+        self.threaded = threaded
         self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, name="lsdflow-viewer", daemon=True)
-        self._thread.start()
+        self._thread = None
+        if threaded:
+            self._queue: queue.Queue = queue.Queue(maxsize=self.QUEUE_FRAMES)
+            self._thread = threading.Thread(target=self._run, name="lsdflow-viewer", daemon=True)
+            self._thread.start()
 
     def _static(self) -> None:
         self.rec.log("world", self.rr.ViewCoordinates.RDF, static=True)
@@ -256,9 +280,11 @@ class RerunViewer:
                                resolution=[c.width, c.height], camera_xyz=self.rr.ViewCoordinates.RDF,
                                image_plane_distance=plane)
 
-    def _transform(self, pose: Sim3):
-        return self.rr.Transform3D(translation=np.asarray(pose.t, np.float64),
-                                   mat3x3=np.asarray(pose.R, np.float64))
+    def _transform(self, pose: Sim3, scaled: bool = False):
+        """Camera-to-world as a rerun Transform3D: x -> M x + t with M = R (a camera), or s R (a
+        keyframe: its points are in keyframe units)."""
+        m = np.asarray(pose.R, np.float64) * (pose.s if scaled else 1.0)
+        return self.rr.Transform3D(translation=np.asarray(pose.t, np.float64), mat3x3=m)
 
     # --- the hook (tracking thread) ----------------------------------------------------------
     def on_frame(self, system, frame, record) -> None:
@@ -283,7 +309,10 @@ class RerunViewer:
                          kf_reference=ref if new_ref else None,
                          keyframes=self._pending + keyframes, segments=segments)
         try:
-            self._queue.put_nowait(snap)
+            if self._thread is None:
+                self._log_timed(snap)
+            else:
+                self._queue.put_nowait(snap)
             self._pending = []
         except queue.Full:      # the logging thread is behind: this frame's image is skipped
             self.frames_skipped += 1
@@ -306,7 +335,10 @@ class RerunViewer:
                          frames=store.frames, kf_poses=dict(self._store_poses),
                          keyframes=self._pending + keyframes, segments=segments)
         self._pending = []
-        self._queue.put(snap)   # the end: wait for room, nothing is skipped
+        if self._thread is None:
+            self._log_timed(snap)
+        else:
+            self._queue.put(snap)   # the end: wait for room, nothing is skipped
         self.hook_ms.append((time.perf_counter() - t0) * 1e3)
 
     def _keyframe_changes(self, system):
@@ -320,8 +352,10 @@ class RerunViewer:
             self._store_poses[kf.id] = kf.pose
             if not kf.finished or kf.idepth is None:
                 continue
-            new_pose = self._kf_pose.get(kf.id) is not kf.pose
-            new_depth = self._kf_depth.get(kf.id) is not kf.idepth
+            old = self._kf_pose.get(kf.id)
+            new_pose = old is not kf.pose
+            new_depth = (self._kf_depth.get(kf.id) is not kf.idepth
+                         or (old is not None and points_need_refresh(old.s, kf.pose.s)))
             if new_pose or new_depth:
                 self._kf_pose[kf.id] = kf.pose
                 self._kf_depth[kf.id] = kf.idepth
@@ -343,14 +377,17 @@ class RerunViewer:
                 if snap is None:
                     return
                 if self._error is None:
-                    t0, c0 = time.perf_counter(), time.thread_time()
-                    self._log(snap)
-                    self.log_ms.append((time.perf_counter() - t0) * 1e3)
-                    self.log_cpu_ms.append((time.thread_time() - c0) * 1e3)
+                    self._log_timed(snap)
             except BaseException as exc:        # surfaced in the tracking thread
                 self._error = exc
             finally:
                 self._queue.task_done()
+
+    def _log_timed(self, snap: _Snapshot) -> None:
+        t0, c0 = time.perf_counter(), time.thread_time()
+        self._log(snap)
+        self.log_ms.append((time.perf_counter() - t0) * 1e3)
+        self.log_cpu_ms.append((time.thread_time() - c0) * 1e3)
 
     def _log(self, snap: _Snapshot) -> None:
         rr, log = self.rr, self.rec.log
@@ -361,13 +398,13 @@ class RerunViewer:
             self.rec.set_time("time", duration=float(snap.timestamp))
         for kf_id, pose, idepth, var, image, new_depth in snap.keyframes:
             path = f"world/keyframes/{kf_id}"
-            log(path, self._transform(pose))
+            log(path, self._transform(pose, scaled=True))
             if new_depth:
                 kf = _KeyframeData(pose, idepth, var, image)
                 pts, grey = keyframe_cloud(kf, self.camera)
                 log(path + "/points", rr.Points3D(pts, colors=np.repeat(grey[:, None], 3, axis=1),
                                                   radii=rr.Radius.ui_points(1.5)))
-                log(path + "/frustum", self._pinhole(0.05 * pose.s))
+                log(path + "/frustum", self._pinhole(0.05))
         if snap.segments is not None:
             log("world/graph/constraints", rr.LineStrips3D(snap.segments.astype(np.float32),
                                                            colors=[[255, 160, 0]]))
@@ -394,11 +431,12 @@ class RerunViewer:
     # --- the end ---------------------------------------------------------------------------------
     def summary(self) -> dict:
         """The viewer's own time (``stats.json`` ``run.viewer``): in the tracking thread (the
-        hook) and in the logging thread per frame, wall-clock and on a core (``cpu``: the
-        thread's CPU time; the wall-clock time also counts waiting for the GIL and the cores)."""
+        hook, which includes the logging when not threaded) and logging per frame, wall-clock and
+        on a core (``cpu``: the thread's CPU time; the wall-clock time also counts waiting for the
+        GIL and the cores)."""
         hook, logged = np.asarray(self.hook_ms, np.float64), np.asarray(self.log_ms, np.float64)
         cpu = np.asarray(self.log_cpu_ms, np.float64)
-        out = {"mode": "save" if self.save is not None else "spawn",
+        out = {"mode": "save" if self.save is not None else "spawn", "threaded": self.threaded,
                "file": str(self.save) if self.save is not None else None,
                "frames": self.frames, "frames_skipped": self.frames_skipped,
                "hook_ms_total": float(hook.sum()), "logging_ms_total": float(logged.sum())}
@@ -416,7 +454,7 @@ class RerunViewer:
         if self._flushed:
             return
         self._flushed = True
-        if self._thread.is_alive():
+        if self._thread is not None and self._thread.is_alive():
             self._queue.put(None)
             self._thread.join()
         self.rec.flush()

@@ -11,8 +11,8 @@
 * Missing rerun (the import blocked) is one line ``lsdflow: error: --viewer needs rerun: ...``,
   exit 2, before any work; a bad ``--viewer-save`` path too; a failing run leaves no recording.
 
-The sequence: 16 rendered frames at 320x240 of the fast-rotate motion (3 keyframes, so the back
-end optimises and moves a keyframe while the run goes on). No GUI is ever spawned.
+The sequence: 24 rendered frames at 320x240 of the fast-rotate motion (4 keyframes, so the back
+end optimises and moves keyframes while the run goes on). No GUI is ever spawned.
 """
 from __future__ import annotations
 
@@ -28,9 +28,9 @@ from lsdflow.lie import SE3, Sim3
 from lsdflow.pointcloud import keyframe_points
 from lsdflow.synth import render_sequence
 from lsdflow.viewer import (RerunViewer, constraint_segments, idepth_colour, idepth_range,
-                            keyframe_cloud)
+                            keyframe_cloud, points_need_refresh)
 
-FRAMES = 16
+FRAMES = 24
 INSTALL_LINE = 'lsdflow: error: --viewer needs rerun: pip install "lsdflow[viewer]"'
 
 
@@ -41,7 +41,7 @@ def _rerun():
 
 @pytest.fixture(scope="module")
 def seq(tmp_path_factory) -> Path:
-    return render_sequence(tmp_path_factory.mktemp("viewer") / "rot16", frames=FRAMES,
+    return render_sequence(tmp_path_factory.mktemp("viewer") / "rot24", frames=FRAMES,
                            motion="fast-rotate", width=320, height=240)
 
 
@@ -65,10 +65,8 @@ def on_run(seq, tmp_path_factory):
     _rerun()
     d = tmp_path_factory.mktemp("viewer")
     rrd = d / "run.rrd"
-    with pytest.MonkeyPatch.context() as mp:    # no frame skipped however slow the machine
-        mp.setattr(RerunViewer, "QUEUE_FRAMES", 10 ** 6)
-        assert main(["run", str(seq), "--out", str(d / "on"), "--quiet", "--viewer-save",
-                     str(rrd)]) == 0
+    assert main(["run", str(seq), "--out", str(d / "on"), "--quiet", "--viewer-save",
+                 str(rrd)]) == 0
     return d / "on", rrd
 
 
@@ -97,7 +95,7 @@ def test_viewer_save_writes_the_same_trajectory_and_keyframes(off_run, on_run):
 
 def test_viewer_save_writes_a_recording_with_every_entity(on_run):
     out, rrd = on_run
-    assert rrd.stat().st_size > 100_000           # 16 frames, images and depth: megabytes
+    assert rrd.stat().st_size > 100_000           # 24 frames, images and depth: megabytes
     assert not list(rrd.parent.glob(f".{rrd.name}.*"))  # the temporary name is gone
     rows: dict[str, int] = {}
     frames: dict[str, set] = {}
@@ -119,7 +117,7 @@ def test_viewer_save_writes_a_recording_with_every_entity(on_run):
     assert "/world/graph/constraints" in rows
     import json
     v = json.loads((out / "stats.json").read_text())["run"]["viewer"]
-    assert v["frames"] == FRAMES and v["frames_skipped"] == 0
+    assert v["frames"] == FRAMES and v["frames_skipped"] == 0 and not v["threaded"]
     assert v["hook_ms_total"] > 0 and v["logging_ms_total"] > 0
 
 
@@ -147,7 +145,7 @@ def test_recorded_points_in_world_coordinates_are_map_ply(on_run):
     head, body = data.split(b"end_header\n", 1)
     ply = np.frombuffer(body, np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("c", "u1", 3)]))
     ref = np.stack([ply["x"], ply["y"], ply["z"]], axis=1).astype(np.float64)
-    assert len(ref) >= 20 and world.shape == ref.shape  # 47 points at 320x240, 16 frames
+    assert len(ref) >= 500 and world.shape == ref.shape  # 4895 points measured
     assert np.allclose(world, ref, rtol=1e-5, atol=1e-5 * np.abs(ref).max())
 
 
@@ -176,6 +174,8 @@ def test_realtime_mode_feeds_the_viewer_too(seq, tmp_path):
                  "--max-frames", "8", "--viewer-save", str(rrd)]) == 0
     seen = {ch.entity_path for ch in _chunks(rrd)}
     assert {"/world/camera/image", "/world/trajectory", "/world/keyframes/0/points"} <= seen
+    import json
+    assert json.loads((tmp_path / "rt" / "stats.json").read_text())["run"]["viewer"]["threaded"]
 
 
 def test_realtime_mode_with_frames_already_waiting_at_the_start(seq, tmp_path):
@@ -201,26 +201,44 @@ def test_realtime_mode_with_frames_already_waiting_at_the_start(seq, tmp_path):
 
 def test_a_logging_thread_behind_skips_frame_images_never_keyframes(seq, tmp_path, monkeypatch):
     _rerun()
-    import time
+    import threading
 
-    log = RerunViewer._log
+    release = threading.Event()
+    log, close = RerunViewer._log, RerunViewer.on_close
 
-    def slow_log(self, snap):
-        time.sleep(0.3)     # far slower than a frame: the queue of one fills
+    def held_log(self, snap):
+        release.wait(timeout=300)   # the logging thread is stuck until the run's end
         log(self, snap)
 
+    def on_close(self, system):
+        release.set()
+        close(self, system)
+
+    init = RerunViewer.__init__
+
+    def threaded_init(self, *a, **k):   # the real-time mode's viewer, in a deterministic run
+        init(self, *a, **{**k, "threaded": True})
+
+    monkeypatch.setattr(RerunViewer, "__init__", threaded_init)
     monkeypatch.setattr(RerunViewer, "QUEUE_FRAMES", 1)
-    monkeypatch.setattr(RerunViewer, "_log", slow_log)
+    monkeypatch.setattr(RerunViewer, "_log", held_log)
+    monkeypatch.setattr(RerunViewer, "on_close", on_close)
     rrd = tmp_path / "slow.rrd"
     assert main(["run", str(seq), "--out", str(tmp_path / "o"), "--quiet", "--viewer-save",
                  str(rrd)]) == 0
     import json
     v = json.loads((tmp_path / "o" / "stats.json").read_text())["run"]["viewer"]
-    assert v["frames"] == FRAMES and 0 < v["frames_skipped"] < FRAMES
+    n = v["frames"]
+    # the first frame (or the first two) got through, every later one found the queue full
+    assert v["threaded"] and n == FRAMES and v["frames_skipped"] in (n - 2, n - 1)
     rows: dict[str, int] = {}
+    strips = []
     for ch in _chunks(rrd):
         rows[ch.entity_path] = rows.get(ch.entity_path, 0) + ch.num_rows
-    assert rows["/world/camera/image"] - 1 == FRAMES - v["frames_skipped"]  # +1: the pinhole
+        if ch.entity_path == "/world/trajectory":
+            strips += ch.to_record_batch().column("LineStrips3D:strips").to_pylist()
+    assert rows["/world/camera/image"] - 1 == n - v["frames_skipped"]  # +1: the pinhole
+    assert len(strips[-1][0]) == FRAMES       # the trajectory is complete all the same
     kf_ids = [int(line.split()[0]) for line in
               (tmp_path / "o" / "keyframes.txt").read_text().splitlines() if line[0] != "#"]
     assert len(kf_ids) >= 2 and all(rows.get(f"/world/keyframes/{k}/points") for k in kf_ids)
@@ -332,7 +350,22 @@ def test_keyframe_cloud_placed_by_its_transform_is_the_map_ply_point_set():
     world, grey_ref = keyframe_points(kf.idepth, kf.var, kf.image, _Cam(), pose)
     assert len(world) > 300   # 432 of the 1064 pixels off the border
     assert np.array_equal(grey, grey_ref)
-    assert np.allclose(local.astype(np.float64) @ pose.R.T + pose.t, world, atol=1e-5)
+    assert np.allclose(pose.act(local.astype(np.float64)), world, atol=1e-5)
+
+
+def test_a_keyframe_cloud_depends_on_the_scale_only_above_ten():
+    rng = np.random.default_rng(4)
+    kf = _Kf(Sim3(None, [0.1, 0.2, 0.3], 1.0), rng)
+    kf.var = (10 ** rng.uniform(-6, -3, kf.var.shape)).astype(np.float32)  # some near the bound
+    counts = {}
+    for s in (0.2, 1.0, 9.9, 30.0):
+        kf.pose = Sim3(None, [0.1, 0.2, 0.3], s)
+        local, _ = keyframe_cloud(kf, _Cam())
+        world, _ = keyframe_points(kf.idepth, kf.var, kf.image, _Cam(), kf.pose)
+        assert np.allclose(kf.pose.act(local.astype(np.float64)), world, atol=1e-4 * s)
+        counts[s] = len(local)
+    assert counts[0.2] == counts[1.0] == counts[9.9] > counts[30.0]
+    assert not points_need_refresh(0.5, 9.0) and points_need_refresh(9.0, 11.0)
 
 
 def test_idepth_colour_shows_the_grey_image_where_there_is_no_estimate():
