@@ -216,7 +216,8 @@ class RerunViewer:
     * ``threaded=False`` (lock-step): :meth:`_log` runs in the hook, after the frame's tracking
       and mapping, so tracking itself runs alone, as without the viewer; the frame rate pays
       the logging time. (A logging thread was measured to cost more on a 2-core machine:
-      tracking's many short OpenCL waits then re-take the GIL behind the logging thread.)
+      tracking's median per frame doubled, presumably as its many short OpenCL waits re-take
+      the GIL behind the logging thread.)
     * ``threaded=True`` (real-time mode, where tracking must not wait): a logging thread of its
       own logs the snapshots; when it falls ``QUEUE_FRAMES`` frames behind, a frame's image and
       camera are skipped (counted: ``frames_skipped``); keyframes, their points and poses never
