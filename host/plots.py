@@ -17,8 +17,20 @@ Conventions
 * :func:`plot_inverse_depth` shows a keyframe's inverse depth over its grey image with a colour
   bar: in 1/m for a metric map, in the map's own (arbitrary, monocular) units otherwise; pixels
   without an estimate show the grey image, and the caption says so.
+* Image plots (:func:`plot_inverse_depth`, :func:`plot_scan_heatmap`) draw the map pixel for
+  pixel: one map pixel is one PNG pixel (no resampling, nothing blurred or dropped), coloured
+  here through the colour map's own table, so each pixel has the colour the bar gives its
+  value. The default figure leaves room for the bar and the text; a ``size`` too small for the
+  map is refused (ValueError), not shrunk.
 * Non-finite values (nan, inf) are left out: a curve breaks there. Degenerate input (no data, a
   single point, a zero range) still gives a valid plot.
+* Only :class:`matplotlib.figure.Figure` with its own Agg canvas is used, never pyplot: no GUI
+  backend whatever the user's ``MPLBACKEND`` or matplotlibrc says, no global figure state, and
+  the user's backend is left alone.
+
+Cost, measured on the project's 2-core machine: a 640x480 keyframe's plot is about 150 ms of
+CPU, most of it matplotlib's text (title, caption, colour-bar ticks) and the PNG encoding; the
+first plot of a process also pays for importing matplotlib (0.7 to 2 s).
 """
 from __future__ import annotations
 
@@ -37,9 +49,9 @@ _PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 
 
 def _figure(size: tuple[int, int]):
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
+    """A bare Agg figure of exactly ``size`` pixels: :class:`matplotlib.figure.Figure` with its
+    own :class:`FigureCanvasAgg`, never pyplot (no global figure state, no GUI backend, whatever
+    the user's ``MPLBACKEND`` or matplotlibrc says)."""
     from matplotlib.figure import Figure
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
@@ -49,12 +61,73 @@ def _figure(size: tuple[int, int]):
     return fig
 
 
-def _save(fig, path: str | os.PathLike) -> None:
-    """Render ``fig`` and write it as a BGR PNG of exactly the figure's pixel size."""
+def _save(fig, path: str | os.PathLike, panels=()) -> None:
+    """Render ``fig`` and write it as a BGR PNG of exactly the figure's pixel size, with each
+    panel ``(rgb, left, top)`` of :func:`_image_panel` copied in pixel for pixel."""
+    import cv2
+
     fig.canvas.draw()
-    rgba = np.asarray(fig.canvas.buffer_rgba())
-    bgr = np.ascontiguousarray(rgba[:, :, 2::-1])
+    bgr = cv2.cvtColor(np.asarray(fig.canvas.buffer_rgba()), cv2.COLOR_RGBA2BGR)
+    for rgb, left, top in panels:
+        h, w = rgb.shape[:2]
+        bgr[top:top + h, left:left + w] = rgb[:, :, ::-1]
     write_image(path, bgr)
+
+
+def _image_panel(fig, rgb: np.ndarray, left: int, top: int):
+    """Reserve the place of ``rgb`` (h, w, 3 uint8) on ``fig``, its top-left corner ``left``
+    pixels from the figure's left and ``top`` from its top; :func:`_save` copies it in pixel
+    for pixel (one image pixel is one PNG pixel: no resampling, no interpolation, nothing
+    blurred or dropped, and none of matplotlib's image pipeline to pay for). Returns the panel
+    for :func:`_save` and its rectangle in figure fractions (left, bottom, width, height), e.g.
+    to size a colour bar."""
+    h, w = rgb.shape[:2]
+    fw, fh = fig.canvas.get_width_height()
+    if left < 0 or top < 0 or left + w > fw or top + h > fh:
+        raise ValueError(f"a {w}x{h} image does not fit a {fw}x{fh} figure at ({left}, {top})")
+    return (rgb, left, top), (left / fw, (fh - top - h) / fh, w / fw, h / fh)
+
+
+def _colour_bar(fig, rect, cmap, norm, label: str) -> None:
+    """A vertical colour bar for ``cmap``/``norm`` beside an image panel (``rect`` from
+    :func:`_image_panel`), 18 pixels wide and as tall as the image, 16 pixels to its right."""
+    from matplotlib.cm import ScalarMappable
+
+    fw, _ = fig.canvas.get_width_height()
+    x0, y0, w, h = rect
+    cax = fig.add_axes((x0 + w + 16 / fw, y0, 18 / fw, h))
+    bar = fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), cax=cax)
+    bar.set_label(label)
+
+
+def _colours(x: np.ndarray, cmap) -> np.ndarray:
+    """RGB uint8 of ``cmap`` at ``x`` (normalised values; NaN allowed, its colour is unused),
+    through the colour map's own 256-entry table and with its own rule (entry ``floor(x * N)``,
+    clipped to the ends), so the pixels match what ``cmap(x, bytes=True)`` and the colour bar
+    show."""
+    n = cmap.N
+    lut = cmap(np.arange(n), bytes=True)[:, :3]
+    idx = np.nan_to_num(np.asarray(x, np.float64) * n, nan=0.0, posinf=n - 1, neginf=0.0)
+    return lut[np.clip(idx, 0, n - 1).astype(np.intp)]
+
+
+def _grey(image: np.ndarray) -> np.ndarray:
+    """A grey image (0..255, any dtype) as uint8, rounded and clipped."""
+    image = np.asarray(image)
+    if image.dtype == np.uint8:
+        return image
+    return np.clip(np.rint(np.nan_to_num(image.astype(np.float32))), 0, 255).astype(np.uint8)
+
+
+def _panel_layout(w: int, h: int, size: tuple[int, int] | None, below: int):
+    """Figure size and the image's top-left corner for an image panel with a title above,
+    ``below`` pixels of caption under it and a colour bar to its right."""
+    if size is None:
+        size = (max(480, w + 200), max(300, h + 70 + below))
+    fw, fh = size
+    left = 10
+    top = max(30, (fh - h - below) // 2 + 15)  # centred when the figure is taller than needed
+    return size, left, top
 
 
 def plot_trajectories(
@@ -154,50 +227,57 @@ def plot_inverse_depth(
     ``metric``: the map is in metres (ground-truth poses, dataset depth), the bar in 1/m;
     otherwise in the map's own units (monocular: the first keyframe fixes an arbitrary scale).
     The colour range is the 2nd..98th percentile of the estimates; pixels without an estimate
-    show the grey image.
+    show the grey image. The map is drawn pixel for pixel (no resampling), the colours composed
+    here with the colour map's own table.
     """
+    from matplotlib import colormaps
+    from matplotlib.colors import Normalize
+
     idepth = np.asarray(idepth, np.float64)
     h, w = idepth.shape
-    if size is None:
-        size = (max(480, w + 200), max(300, h + 110))
+    size, left, top = _panel_layout(w, h, size, 40)
     fig = _figure(size)
-    ax = fig.add_axes((0.02, 0.1, 0.78, 0.8))
-    ax.imshow(np.asarray(image, np.float64), cmap="gray", vmin=0, vmax=255, interpolation="nearest")
+    grey = _grey(image)
+    if grey.shape != (h, w):
+        raise ValueError(f"image is {grey.shape[1]}x{grey.shape[0]}, inverse depth {w}x{h}")
+    rgb = np.repeat(grey[:, :, None], 3, axis=2)
+    panel, rect = _image_panel(fig, rgb, left, top)  # filled in below, copied in by _save
     has = np.isfinite(idepth)
     n = int(np.count_nonzero(has))
     if n:
         lo, hi = np.percentile(idepth[has], [2, 98])
         if not hi > lo:
             lo, hi = lo - 0.5, hi + 0.5
-        shown = np.ma.masked_where(~has, idepth)
-        im = ax.imshow(shown, cmap="jet", vmin=lo, vmax=hi, interpolation="nearest")
-        cax = fig.add_axes((0.83, 0.1, 0.03, 0.8))
-        bar = fig.colorbar(im, cax=cax)
-        bar.set_label("inverse depth [1/m]" if metric else
-                      "inverse depth [relative units, monocular scale]")
-    ax.set_axis_off()
-    ax.set_title(title, fontsize=10)
-    fig.text(0.02, 0.03, f"{100 * n / idepth.size:.0f} % of pixels estimated (colour); grey: no "
-             "estimate (the keyframe image)", fontsize=9)
-    _save(fig, path)
+        cmap, norm = colormaps["jet"], Normalize(vmin=lo, vmax=hi)
+        np.copyto(rgb, _colours((idepth - lo) / (hi - lo), cmap), where=has[:, :, None])
+        _colour_bar(fig, rect, cmap, norm, "inverse depth [1/m]" if metric else
+                    "inverse depth [relative units, monocular scale]")
+    fw, fh = size
+    fig.text(left / fw, 1 - (top - 8) / fh, title, fontsize=10, va="bottom")
+    fig.text(left / fw, (fh - top - h - 12) / fh,
+             f"{100 * n / idepth.size:.0f} % of pixels estimated (colour); grey: no "
+             "estimate (the keyframe image)", fontsize=9, va="top")
+    _save(fig, path, [panel])
 
 
 def plot_scan_heatmap(path: str | os.PathLike, counts: np.ndarray,
                       size: tuple[int, int] | None = None) -> None:
     """How often each keyframe pixel needed an epipolar scan over the run (thesis Fig. 5.10),
-    with a colour bar in scans (square-root scale: the few hot pixels do not hide the rest)."""
+    with a colour bar in scans (square-root scale: the few hot pixels do not hide the rest);
+    drawn pixel for pixel like :func:`plot_inverse_depth`."""
+    from matplotlib import colormaps
     from matplotlib.colors import PowerNorm
 
     c = np.asarray(counts, np.float64)
     h, w = c.shape
-    if size is None:
-        size = (max(480, w + 200), max(300, h + 90))
+    size, left, top = _panel_layout(w, h, size, 20)
     fig = _figure(size)
-    ax = fig.add_axes((0.02, 0.05, 0.78, 0.85))
-    im = ax.imshow(c, cmap="inferno", norm=PowerNorm(0.5, vmin=0, vmax=max(float(c.max()), 1.0)),
-                   interpolation="nearest")
-    ax.set_axis_off()
-    ax.set_title(f"epipolar scans per pixel over the run ({int(c.sum())} in all)", fontsize=10)
-    bar = fig.colorbar(im, cax=fig.add_axes((0.83, 0.05, 0.03, 0.85)))
-    bar.set_label("scans per pixel (square-root scale)")
-    _save(fig, path)
+    cmap = colormaps["inferno"]
+    norm = PowerNorm(0.5, vmin=0, vmax=max(float(c.max()), 1.0))
+    panel, rect = _image_panel(fig, _colours(np.ma.filled(norm(c), np.nan), cmap), left, top)
+    fw, fh = size
+    fig.text(left / fw, 1 - (top - 8) / fh,
+             f"epipolar scans per pixel over the run ({int(c.sum())} in all)", fontsize=10,
+             va="bottom")
+    _colour_bar(fig, rect, cmap, norm, "scans per pixel (square-root scale)")
+    _save(fig, path, [panel])

@@ -3,6 +3,7 @@ where there is no estimate, the scan heat map, trajectory and timing plots of th
 from __future__ import annotations
 
 import cv2
+import pytest
 import numpy as np
 
 from lsdflow.plots import plot_inverse_depth, plot_scan_heatmap, plot_series, plot_trajectories
@@ -53,3 +54,52 @@ def test_scan_heatmap_and_plot_sizes(tmp_path):
     plot_series(tmp_path / "s.png", np.arange(5), {"a [ms]": np.arange(5.0)}, "t", "frame",
                 "time [ms]", size=(500, 300))
     assert _read(tmp_path / "s.png").shape == (300, 500, 3)
+
+
+def _find(png: np.ndarray, patch_bgr: np.ndarray) -> tuple[int, int]:
+    """Top-left (x, y) of an exact copy of ``patch_bgr`` in ``png``; fails if there is none."""
+    sq = cv2.matchTemplate(png.astype(np.float32), patch_bgr.astype(np.float32), cv2.TM_SQDIFF)
+    loc = cv2.minMaxLoc(sq)[2]  # best match (float32 sums: not exactly 0 even when exact)
+    assert np.array_equal(png[loc[1]:loc[1] + patch_bgr.shape[0], loc[0]:loc[0] + patch_bgr.shape[1]],
+                          patch_bgr)
+    return loc
+
+
+def test_inverse_depth_plot_draws_the_map_pixel_for_pixel_in_the_colour_bars_colours(tmp_path):
+    """No resampling (every keyframe pixel is one PNG pixel: nothing blurred or dropped), grey
+    where there is no estimate, and each estimate in the colour the colour map (and so the colour
+    bar) gives its value, matplotlib's own mapping computed independently here."""
+    from matplotlib import colormaps
+    from matplotlib.colors import Normalize
+
+    rng = np.random.default_rng(3)
+    h, w = 60, 80
+    image = rng.integers(0, 256, (h, w)).astype(np.float32)   # a pattern found only once
+    idepth = np.full((h, w), np.nan, np.float32)
+    idepth[20:40, 10:70] = rng.uniform(0.2, 3.0, (20, 60))
+    plot_inverse_depth(tmp_path / "p.png", idepth, image, True, "t")
+    png = _read(tmp_path / "p.png")
+    has = np.isfinite(idepth)
+    lo, hi = np.percentile(idepth[has].astype(np.float64), [2, 98])
+    expected = np.repeat(image.astype(np.uint8)[:, :, None], 3, axis=2)
+    expected[has] = colormaps["jet"](Normalize(lo, hi)(idepth[has].astype(np.float64)),
+                                     bytes=True)[:, :3]
+    _find(png, expected[:, :, ::-1])
+
+
+def test_scan_heatmap_is_drawn_pixel_for_pixel_on_its_square_root_scale(tmp_path):
+    from matplotlib import colormaps
+    from matplotlib.colors import PowerNorm
+
+    counts = np.random.default_rng(4).integers(0, 50, (40, 56)).astype(np.int32)
+    plot_scan_heatmap(tmp_path / "h.png", counts)
+    expected = colormaps["inferno"](PowerNorm(0.5, vmin=0, vmax=float(counts.max()))(
+        counts.astype(np.float64)), bytes=True)[:, :, 2::-1]
+    _find(_read(tmp_path / "h.png"), np.ascontiguousarray(expected))
+
+
+def test_image_plot_refuses_a_size_the_map_does_not_fit(tmp_path):
+    with pytest.raises(ValueError, match="does not fit"):
+        plot_inverse_depth(tmp_path / "x.png", np.ones((100, 200)), np.zeros((100, 200)), True,
+                           "t", size=(150, 150))
+    assert not (tmp_path / "x.png").exists()
