@@ -28,7 +28,9 @@ import numpy as np
 #: Held while file descriptor 2 is captured, and by lsdflow's writers to stderr that run while
 #: another thread may be capturing (the progress bar, redrawn by the tracking thread while the
 #: reader thread decodes the next PNG): a line written inside the capture window would be taken
-#: for the decoder's complaint (a good image reported unreadable) and lost. Re-entrant.
+#: for the decoder's complaint (a good image reported unreadable) and lost. Re-entrant. The
+#: progress bar waits for it only for its last line: an intermediate repaint is skipped while
+#: it is busy, so the tracking thread never waits on a decode.
 STDERR_LOCK = threading.RLock()
 
 
