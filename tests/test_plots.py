@@ -60,8 +60,8 @@ def _find(png: np.ndarray, patch_bgr: np.ndarray) -> tuple[int, int]:
     """Top-left (x, y) of an exact copy of ``patch_bgr`` in ``png``; fails if there is none."""
     sq = cv2.matchTemplate(png.astype(np.float32), patch_bgr.astype(np.float32), cv2.TM_SQDIFF)
     loc = cv2.minMaxLoc(sq)[2]  # best match (float32 sums: not exactly 0 even when exact)
-    assert np.array_equal(png[loc[1]:loc[1] + patch_bgr.shape[0], loc[0]:loc[0] + patch_bgr.shape[1]],
-                          patch_bgr)
+    (x, y), (h, w) = loc, patch_bgr.shape[:2]
+    assert np.array_equal(png[y:y + h, x:x + w], patch_bgr)
     return loc
 
 
