@@ -70,8 +70,17 @@ def bench_system(args, rt, tracking_params: dict, mapping_params: dict) -> dict:
     cpu_real = time.process_time() - c0
 
     def loop_gap(s):
+        """The start-end gap of the final trajectory in metres: in monocular mode the estimate's
+        scale is arbitrary, so it is scaled by the Sim(3) alignment to the ground truth (as the
+        demo's loop line does); None without ground truth."""
         stamps, poses = s.store.trajectory()
-        return float(np.linalg.norm(poses[-1, :3] - poses[0, :3]))
+        gap = float(np.linalg.norm(poses[-1, :3] - poses[0, :3]))
+        if not getattr(seq, "has_groundtruth", False):
+            return None
+        from .evaluate import ate
+        gt_stamps, gt_poses = seq.groundtruth()
+        scale = ate(stamps, poses, gt_stamps, gt_poses, align="sim3")["scale"]
+        return gap * scale
 
     bs = lock.backend.stats if lock.backend is not None else None
     updates = [m.ms for m in lock.map_records if m.kind == "update"]
@@ -112,5 +121,5 @@ def bench_system(args, rt, tracking_params: dict, mapping_params: dict) -> dict:
         "cpu_cores_lockstep": cpu_lock / t_lock.wall_s if t_lock.wall_s > 0 else None,
         "cpu_cores_realtime": cpu_real / t_real.wall_s if t_real.wall_s > 0 else None,
         "mapping_dropped_realtime": getattr(real.depth_source, "dropped", 0),
-        "start_end_gap_lockstep": loop_gap(lock),
+        "start_end_gap_m_lockstep": loop_gap(lock),
     }

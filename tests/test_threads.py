@@ -173,3 +173,9 @@ def test_system_bench_reports_rates_and_cpu_per_frame(seq_dir, capsys):
         assert out[f"cpu_cores_{mode}"] > 0
     assert 0 < out["mapped_share_realtime"] <= 1 and out["frames"] == 12
     assert out["latency_ms_p99_realtime"] >= out["latency_ms_median_realtime"]
+    # the start-end gap in metres (the monocular estimate scaled by its Sim(3) alignment): close
+    # to the ground truth's own start-end distance over these 12 frames, not in the map's units
+    seq = open_sequence(seq_dir, max_frames=12)
+    gt = seq.groundtruth_for(np.array([seq[0].timestamp, seq[11].timestamp]))
+    d_gt = float(np.linalg.norm(gt[1, :3] - gt[0, :3]))
+    assert abs(out["start_end_gap_m_lockstep"] - d_gt) < 0.25 * d_gt
