@@ -61,6 +61,18 @@ def _figure(size: tuple[int, int]):
     return fig
 
 
+def _finish_axes(fig, ax, path, xlabel: str, ylabel: str, title: str, legend: bool) -> None:
+    """The line plots' common end: labels, title, a light grid, the legend, layout, the PNG."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    if legend:
+        ax.legend(loc="best", fontsize=9, framealpha=0.85)
+    fig.tight_layout()
+    _save(fig, path)
+
+
 def _save(fig, path: str | os.PathLike, panels=()) -> None:
     """Render ``fig`` and write it as a BGR PNG of exactly the figure's pixel size, with each
     panel ``(rgb, left, top)`` of :func:`_image_panel` copied in pixel for pixel."""
@@ -166,13 +178,8 @@ def plot_trajectories(
     if not any_point:
         ax.set_xlim(-1, 1)
         ax.set_ylim(-1, 1)
-    ax.set_xlabel(f"{plane[0]} [{unit}]")
-    ax.set_ylabel(f"{plane[1]} [{unit}]")
-    ax.set_title(title)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=9, framealpha=0.85)
-    fig.tight_layout()
-    _save(fig, path)
+    _finish_axes(fig, ax, path, f"{plane[0]} [{unit}]", f"{plane[1]} [{unit}]", title,
+                 legend=True)
 
 
 def plot_series(
@@ -204,14 +211,7 @@ def plot_series(
         med = f", median {np.median(y[ok]):.3g} {unit}" if ok.any() else ", no values"
         ax.plot(xs, y, "-", color=f"C{k % 10}", lw=1.4, marker="." if xs.size < 60 else None,
                 label=f"{name}{med}")
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    ax.grid(True, alpha=0.3)
-    if ys:
-        ax.legend(loc="best", fontsize=9, framealpha=0.85)
-    fig.tight_layout()
-    _save(fig, path)
+    _finish_axes(fig, ax, path, xlabel, ylabel, title, legend=bool(ys))
 
 
 def plot_inverse_depth(
