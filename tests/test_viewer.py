@@ -73,8 +73,9 @@ def on_run(seq, tmp_path_factory):
 def _chunks(rrd: Path):
     rr = _rerun()
     reader = getattr(getattr(rr, "chunk", None), "RrdReader", None)
-    if reader is None:
-        pytest.skip(f"rerun {rr.__version__} has no rerun.chunk.RrdReader to read a recording back")
+    # rerun-sdk >= 0.46 (the viewer extra's floor) has the reader: without it, fail, never skip
+    assert reader is not None, (f"rerun {rr.__version__} has no rerun.chunk.RrdReader; the "
+                                "viewer extra needs rerun-sdk >= 0.46")
     return list(reader(rrd).stream())
 
 
